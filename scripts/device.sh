@@ -56,7 +56,7 @@ case "$cmd" in
         >>"$out/bench.log" 2>&1
       echo "bench n=$n: rc $? at $(elapsed) s"
     done
-    grep -E '^(systems|device|packing|timed|particle-steps|phases|  [a-z])' "$out/bench.log" | head -60 || true
+    grep -E '^(systems|device|packing|timed|particle-steps|phases|  [a-z])' "$out/bench.log" | grep -v '^  settle' | head -60 || true
     timeout "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j8 >"$out/test.log" 2>&1
     echo "tests: rc $? at $(elapsed) s"
     tail -25 "$out/test.log"
