@@ -79,6 +79,17 @@ target_include_directories(segforce_core PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINA
 target_link_libraries(segforce_core PUBLIC Kokkos::kokkos Eigen3::Eigen HDF5::HDF5 toml11::toml11
   CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads PRIVATE segforce_warnings)
 
+# The contact law is written so that the two sides of a pair get exactly negated results
+# (kernels/hertz_mindlin.hpp), which momentum conservation and the per-side springs rely on.
+# Fused multiply-adds that a compiler forms on its own (nvcc and hipcc do by default, GCC with
+# -march=native) break that: fma(a, b, c d) != fma(c, d, a b). Contraction is off everywhere.
+if(SEGFORCE_BACKEND STREQUAL "cuda")
+  target_compile_options(segforce_core PUBLIC $<$<COMPILE_LANGUAGE:CXX>:--fmad=false>)
+endif()
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_compile_options(segforce_core PUBLIC $<$<COMPILE_LANGUAGE:CXX>:-ffp-contract=off>)
+endif()
+
 add_executable(segforce host/cli/main.cpp)
 target_link_libraries(segforce PRIVATE segforce_core segforce_warnings)
 

@@ -89,13 +89,17 @@ Phase classify(const std::string& label) {
   return PH_OTHER;
 }
 
+// Kernels on a GPU run asynchronously: each callback fences, so that a kernel's time is its own
+// and not that of the queue in front of it (the phase pass is slower than the first for that).
 void cb_begin(const char* name, const std::uint32_t, std::uint64_t*) {
   if (!g_timer) return;
+  Kokkos::fence();
   g_timer->kernel_label = name;
   g_timer->kernel_t0 = Clock::now();
 }
 void cb_end(std::uint64_t) {
   if (!g_timer) return;
+  Kokkos::fence();
   const double dt = seconds_since(g_timer->kernel_t0);
   // Kernels inside the rebuild region are counted with the region; diagnostics on the host.
   if (g_timer->rebuild_depth >= 0 || g_timer->in_diagnostics) return;
@@ -105,6 +109,7 @@ void cb_end(std::uint64_t) {
 void cb_push(const char* name) {
   if (!g_timer) return;
   if (g_timer->rebuild_depth < 0 && std::strstr(name, "Engine::rebuild")) {
+    Kokkos::fence();
     g_timer->rebuild_depth = g_timer->region_depth;
     g_timer->region_t0 = Clock::now();
   }
@@ -114,6 +119,7 @@ void cb_pop() {
   if (!g_timer) return;
   --g_timer->region_depth;
   if (g_timer->region_depth == g_timer->rebuild_depth) {
+    Kokkos::fence();
     const double dt = seconds_since(g_timer->region_t0);
     g_timer->rebuild_depth = -1;
     if (!g_timer->in_diagnostics) {
@@ -520,6 +526,8 @@ int main(int argc, char** argv) {
   app.add_option("--write-data", data_path, "write system 0 after settling as a LIGGGHTS read_data file");
   app.add_option("--read-data", read_path, "start from this data file instead of settling (one system; --n unused)");
   app.add_flag("--no-phases", no_phases, "skip the second, phase-timed pass");
+  bool copy_bandwidth = false;
+  app.add_flag("--copy-bandwidth", copy_bandwidth, "only measure the device's copy bandwidth (1 GiB deep_copy)");
   app.add_flag("--small", small, "tiny run for ctest (n 500 in 10 layers, 40 steps)");
   app.allow_extras();  // --kokkos-* arguments
   CLI11_PARSE(app, argc, argv);
@@ -546,6 +554,34 @@ int main(int argc, char** argv) {
   kargs.num_threads = threads;
   Kokkos::initialize(kargs);
   int rc = 0;
+  if (copy_bandwidth) {
+    // The roofline's bandwidth: a device-to-device copy of 2^27 doubles (1 GiB read + 1 GiB
+    // written per copy), best of 10 after one untimed copy.
+    {
+      const std::size_t n = std::size_t(1) << 27;
+      Kokkos::View<double*, MemSpace> a(Kokkos::ViewAllocateWithoutInitializing("bw::a"), n),
+          b(Kokkos::ViewAllocateWithoutInitializing("bw::b"), n);
+      Kokkos::deep_copy(a, 1.0);
+      Kokkos::deep_copy(b, a);
+      Kokkos::fence();
+      double best = 1e30;
+      for (int r = 0; r < 10; ++r) {
+        const auto t0 = Clock::now();
+        Kokkos::deep_copy(b, a);
+        Kokkos::fence();
+        best = std::min(best, seconds_since(t0));
+      }
+      const double gbs = 2.0 * n * sizeof(double) / best / 1e9;
+      std::printf("device: %s  exec space %s\ncopy bandwidth: %.1f GB/s (read + write, 1 GiB deep_copy, best of 10)\n",
+                  device_name().c_str(), ExecSpace::name(), gbs);
+      if (!json_path.empty()) {
+        const nlohmann::json j{{"device", device_name()}, {"commit", kGitCommit}, {"copy_bandwidth_GBps", gbs}};
+        std::ofstream(json_path) << j.dump(2) << "\n";
+      }
+    }
+    Kokkos::finalize();
+    return 0;
+  }
   try {
     std::vector<SystemSpec> specs;
     PackingInfo info;

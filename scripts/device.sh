@@ -41,25 +41,66 @@ case "$cmd" in
     done
     ;;
   all)
+    # Everything in one call, under a deadline (SEGFORCE_DEADLINE s, default 570):
+    # build; optionally the build folder as a tarball (SEGFORCE_SAVE_BUILD=1), so that a later
+    # call can run without building; copy bandwidth; batches of SEGFORCE_BATCHES systems of 1e4;
+    # ncu on the 1e5 packing if SEGFORCE_NCU=1; packing at each size (largest last); the tests
+    # if SEGFORCE_TESTS=1 (default). SEGFORCE_SKIP_BUILD=1 uses build/cuda as it is.
     out=${1:?output folder}
     shift
     sizes=${*:-10000 100000 1000000}
     mkdir -p "$out"
     t0=$(date +%s)
+    deadline=${SEGFORCE_DEADLINE:-570}
     elapsed() { echo $(($(date +%s) - t0)); }
+    left() { echo $((deadline - $(date +%s) + t0)); }
+    capped() {  # capped SECONDS CMD...: runs CMD for at most SECONDS and what the deadline leaves
+      local cap=$1
+      shift
+      local l
+      l=$(left)
+      [ "$l" -gt 10 ] || { echo "skipped (deadline): $*"; return 124; }
+      [ "$cap" -lt "$l" ] || cap=$((l - 5))
+      timeout "$cap" "$@"
+    }
+    bench=build/cuda/bench/segforce_bench
     (nvidia-smi || true) >"$out/device.txt" 2>&1
-    "$0" build >"$out/build.log" 2>&1 || { echo "build failed after $(elapsed) s"; tail -30 "$out/build.log"; exit 1; }
-    echo "build: $(elapsed) s"
+    if [ "${SEGFORCE_SKIP_BUILD:-0}" != 1 ]; then
+      "$0" build >"$out/build.log" 2>&1 || { echo "build failed after $(elapsed) s"; tail -30 "$out/build.log"; exit 1; }
+      echo "build: $(elapsed) s"
+    fi
+    if [ "${SEGFORCE_SAVE_BUILD:-0}" = 1 ]; then
+      tar -cJf "$out/build-cuda.tar.xz" --exclude='*.o' --exclude='*.a' build/cuda
+      echo "build tarball: $(du -h "$out/build-cuda.tar.xz" | cut -f1) at $(elapsed) s"
+    fi
+    capped 60 "$bench" --copy-bandwidth --json "$out/bandwidth.json" >>"$out/bench.log" 2>&1
+    grep 'copy bandwidth' "$out/bench.log" || true
+    for s in ${SEGFORCE_BATCHES:-}; do
+      capped 200 "$bench" --n 10000 --systems "$s" --json "$out/batch-$s.json" >>"$out/bench.log" 2>&1
+      echo "bench batch $s x 1e4: rc $? at $(elapsed) s"
+    done
+    if [ "${SEGFORCE_NCU:-0}" = 1 ] && command -v ncu >/dev/null; then
+      # Kokkos kernels are named after the lambda's enclosing function in the demangled name.
+      # Skip the settling (about 6200 steps at 1e5) so that the kernels seen run on the packing.
+      for k in compute_forces kick_drift build_neighbor_list; do
+        skip=7000
+        [ "$k" = build_neighbor_list ] && skip=10  # rebuilds are rare: an early one
+        capped 90 ncu --clock-control none --kernel-name-base demangled -k "regex:$k" --launch-skip "$skip" \
+          --launch-count 1 --section SpeedOfLight --section MemoryWorkloadAnalysis \
+          "$bench" --n 100000 --steps 1000 --no-phases >>"$out/ncu.txt" 2>&1
+        echo "ncu $k: rc $? at $(elapsed) s"
+      done
+    fi
     for n in $sizes; do
-      # a cap per size so that one slow size cannot eat the call
-      timeout $((60 + n / 20000)) build/cuda/bench/segforce_bench --n "$n" --json "$out/packing-$n.json" \
-        >>"$out/bench.log" 2>&1
+      capped $((60 + n / 20000)) "$bench" --n "$n" --json "$out/packing-$n.json" >>"$out/bench.log" 2>&1
       echo "bench n=$n: rc $? at $(elapsed) s"
     done
-    grep -E '^(systems|device|packing|timed|particle-steps|phases|  [a-z])' "$out/bench.log" | grep -v '^  settle' | head -60 || true
-    timeout "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j8 >"$out/test.log" 2>&1
-    echo "tests: rc $? at $(elapsed) s"
-    tail -25 "$out/test.log"
+    grep -E '^(systems|particle-steps|device memory|phases|  [a-z])' "$out/bench.log" | grep -v '^  settle' || true
+    if [ "${SEGFORCE_TESTS:-1}" = 1 ]; then
+      capped "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j8 >"$out/test.log" 2>&1
+      echo "tests: rc $? at $(elapsed) s"
+      grep -E 'tests passed|Failed|\*\*\*|Not Run' "$out/test.log" | tail -25
+    fi
     ;;
   *)
     sed -n '2,14p' "$0"

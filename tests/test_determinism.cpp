@@ -45,14 +45,18 @@ std::string run_probe(int threads) {
   return out;
 }
 
-// Reference: the probe's hash at 1 thread.
+// Reference: the probe's hash at 1 thread. On a GPU backend OMP_NUM_THREADS does not reach the
+// kernels, so there the same comparison checks that two runs agree bit for bit.
 TEST(Determinism, ProbeHashIndependentOfThreadCount) {
   const std::string one = run_probe(1), two = run_probe(2);
   const std::string h1 = one.substr(0, one.find(' ')), h2 = two.substr(0, two.find(' '));
   ASSERT_EQ(h1.size(), 16u) << "unexpected probe output: " << one;
   ASSERT_EQ(h2.size(), 16u) << "unexpected probe output: " << two;
-  EXPECT_NE(one.find("threads=1"), std::string::npos) << one;
-  EXPECT_NE(two.find("threads=2"), std::string::npos) << two;
+  if (std::string(ExecSpace::name()) == "OpenMP") {
+    EXPECT_NE(one.find("threads=1"), std::string::npos) << one;
+    EXPECT_NE(two.find("threads=2"), std::string::npos) << two;
+  }
+  std::printf("probe: %s", one.c_str());
   EXPECT_EQ(h1, h2) << "1 thread: " << one << "2 threads: " << two;
 }
 
