@@ -1,5 +1,7 @@
 #include "kernels/reductions.hpp"
 
+#include <algorithm>
+
 namespace segforce {
 
 ReductionPlan ReductionPlan::make(const std::vector<std::pair<gid_t, gid_t>>& ranges) {
@@ -16,6 +18,14 @@ ReductionPlan ReductionPlan::make(const std::vector<std::pair<gid_t, gid_t>>& ra
   }
   first[ranges.size()] = static_cast<index_t>(sys.size());
   p.nchunks = static_cast<index_t>(sys.size());
+  index_t most = 0;
+  for (std::size_t s = 0; s < ranges.size(); ++s) most = std::max(most, first[s + 1] - first[s]);
+  while ((index_t(1) << p.tree_levels) < most) ++p.tree_levels;
+  p.chunk_scratch = Scratch(
+      Kokkos::ViewAllocateWithoutInitializing("segforce::ReductionPlan::chunk_scratch"), p.nchunks, kMaxReduceColumns);
+  p.out_scratch = Scratch(
+      Kokkos::ViewAllocateWithoutInitializing("segforce::ReductionPlan::out_scratch"), p.nsystems, kMaxReduceColumns);
+  p.out_host = Kokkos::create_mirror_view(p.out_scratch);
   auto up = [](const std::vector<index_t>& h, const char* label) {
     IndexView d(std::string(label), h.size());
     auto m = Kokkos::create_mirror_view(d);

@@ -45,7 +45,7 @@ case "$cmd" in
     # build; optionally the build folder as a tarball (SEGFORCE_SAVE_BUILD=1), so that a later
     # call can run without building; copy bandwidth; batches of SEGFORCE_BATCHES systems of 1e4;
     # ncu on the 1e5 packing if SEGFORCE_NCU=1; packing at each size (largest last); the tests
-    # if SEGFORCE_TESTS=1 (default). SEGFORCE_SKIP_BUILD=1 uses build/cuda as it is.
+    # if SEGFORCE_TESTS=1 (default), last or, with SEGFORCE_TESTS_FIRST=1, first. SEGFORCE_SKIP_BUILD=1 uses build/cuda as it is.
     out=${1:?output folder}
     shift
     sizes=${*:-10000 100000 1000000}
@@ -73,6 +73,13 @@ case "$cmd" in
       tar -cJf "$out/build-cuda.tar.xz" --exclude='*.o' --exclude='*.a' build/cuda
       echo "build tarball: $(du -h "$out/build-cuda.tar.xz" | cut -f1) at $(elapsed) s"
     fi
+    run_tests() {
+      [ "${SEGFORCE_TESTS:-1}" = 1 ] || return 0
+      capped "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j8 >"$out/test.log" 2>&1
+      echo "tests: rc $? at $(elapsed) s"
+      grep -E 'tests passed|Failed|\*\*\*|Not Run' "$out/test.log" | tail -25
+    }
+    [ "${SEGFORCE_TESTS_FIRST:-0}" != 1 ] || run_tests
     capped 60 "$bench" --copy-bandwidth --json "$out/bandwidth.json" >>"$out/bench.log" 2>&1
     grep 'copy bandwidth' "$out/bench.log" || true
     for s in ${SEGFORCE_BATCHES:-}; do
@@ -96,11 +103,7 @@ case "$cmd" in
       echo "bench n=$n: rc $? at $(elapsed) s"
     done
     grep -E '^(systems|particle-steps|device memory|phases|  [a-z])' "$out/bench.log" | grep -v '^  settle' || true
-    if [ "${SEGFORCE_TESTS:-1}" = 1 ]; then
-      capped "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j8 >"$out/test.log" 2>&1
-      echo "tests: rc $? at $(elapsed) s"
-      grep -E 'tests passed|Failed|\*\*\*|Not Run' "$out/test.log" | tail -25
-    fi
+    [ "${SEGFORCE_TESTS_FIRST:-0}" = 1 ] || run_tests
     ;;
   *)
     sed -n '2,14p' "$0"
