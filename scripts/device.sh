@@ -7,7 +7,12 @@
 #   scripts/device.sh test         ctest on the CUDA build
 #   scripts/device.sh bench OUT    benchmarks, JSON records into OUT
 #   scripts/device.sh all OUT [SIZES]  build, benchmarks (packing at each size, default
-#                                  1e4 1e5 1e6), then the tests; logs and JSON into OUT
+#                                  1e4 1e5 1e6), then the tests; logs and JSON into OUT.
+#                                  Switches (environment): SEGFORCE_DEADLINE (s, 570),
+#                                  SEGFORCE_BATCHES ("64 256": batches of 1e4 systems),
+#                                  SEGFORCE_TESTS (1) / SEGFORCE_TESTS_FIRST (0) /
+#                                  SEGFORCE_TEST_TIMEOUT (300), SEGFORCE_NCU (0),
+#                                  SEGFORCE_SAVE_BUILD (0), SEGFORCE_SKIP_BUILD (0)
 #
 # The GPU machine is expected to have nvcc at /usr/local/cuda, CMake, g++, HDF5 and Eigen
 # (see bench/README.md); everything else travels in .device/.
@@ -45,7 +50,8 @@ case "$cmd" in
     # build; optionally the build folder as a tarball (SEGFORCE_SAVE_BUILD=1), so that a later
     # call can run without building; copy bandwidth; batches of SEGFORCE_BATCHES systems of 1e4;
     # ncu on the 1e5 packing if SEGFORCE_NCU=1; packing at each size (largest last); the tests
-    # if SEGFORCE_TESTS=1 (default), last or, with SEGFORCE_TESTS_FIRST=1, first. SEGFORCE_SKIP_BUILD=1 uses build/cuda as it is.
+    # if SEGFORCE_TESTS=1 (default), last or, with SEGFORCE_TESTS_FIRST=1, first.
+    # SEGFORCE_SKIP_BUILD=1 uses build/cuda as it is.
     out=${1:?output folder}
     shift
     sizes=${*:-10000 100000 1000000}
@@ -106,7 +112,7 @@ case "$cmd" in
     [ "${SEGFORCE_TESTS_FIRST:-0}" = 1 ] || run_tests
     ;;
   *)
-    sed -n '2,14p' "$0"
+    sed -n '2,19p' "$0"
     exit 2
     ;;
 esac
