@@ -112,7 +112,7 @@ case "$cmd" in
     [ "${SEGFORCE_TESTS_FIRST:-0}" = 1 ] || run_tests
     ;;
   *)
-    sed -n '2,19p' "$0"
+    sed -n '2,17p' "$0"
     exit 2
     ;;
 esac
