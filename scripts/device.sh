@@ -81,7 +81,7 @@ case "$cmd" in
     fi
     run_tests() {
       [ "${SEGFORCE_TESTS:-1}" = 1 ] || return 0
-      capped "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j8 >"$out/test.log" 2>&1
+      capped "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j"${SEGFORCE_TEST_JOBS:-16}" >"$out/test.log" 2>&1
       echo "tests: rc $? at $(elapsed) s"
       grep -E 'tests passed|Failed|\*\*\*|Not Run' "$out/test.log" | tail -25
     }
