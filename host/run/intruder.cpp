@@ -1,14 +1,14 @@
 #include "host/run/intruder.hpp"
 
-#include "host/io/h5.hpp"
-#include "host/measure/stats.hpp"
-#include "host/run/progress.hpp"
 #include "kernels/intruder_stats.hpp"
 #include "segforce/version.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <memory>
+#include <random>
+#include <stdexcept>
 
 namespace segforce {
 
@@ -50,8 +50,8 @@ IntruderCase read_intruder_case(CaseReader& r) {
 
 namespace {
 
-// Host copy of the engine state as particle specs, in gid order.
-std::vector<ParticleSpec> snapshot(const Engine& e) {
+// Host copy of system s of the engine as particle specs, in gid order.
+std::vector<ParticleSpec> snapshot(const Engine& e, index_t system) {
   const ParticleState& s = e.state();
   auto map = Kokkos::create_mirror_view_and_copy(HostSpace(), e.index_of_gid());
   auto x = Kokkos::create_mirror_view_and_copy(HostSpace(), s.x);
@@ -62,10 +62,12 @@ std::vector<ParticleSpec> snapshot(const Engine& e) {
   auto mat = Kokkos::create_mirror_view_and_copy(HostSpace(), s.material);
   auto mob = Kokkos::create_mirror_view_and_copy(HostSpace(), s.mobility);
   auto fl = Kokkos::create_mirror_view_and_copy(HostSpace(), s.flags);
-  std::vector<ParticleSpec> out(s.size());
-  for (index_t g = 0; g < s.size(); ++g) {
+  // gids are the creation order, so system s holds the gids [begin, end) of its range.
+  const SystemGeometry& g0 = e.geometry(system);
+  std::vector<ParticleSpec> out(g0.end - g0.begin);
+  for (index_t g = g0.begin; g < g0.end; ++g) {
     const index_t i = map(g);
-    ParticleSpec& p = out[g];
+    ParticleSpec& p = out[g - g0.begin];
     p.x = Vec3(x(i, 0), x(i, 1), x(i, 2));
     p.v = Vec3(v(i, 0), v(i, 1), v(i, 2));
     p.w = Vec3(w(i, 0), w(i, 1), w(i, 2));
@@ -78,99 +80,63 @@ std::vector<ParticleSpec> snapshot(const Engine& e) {
   return out;
 }
 
-// Bulk packing fraction of one profile sample (slabs bulk_margin from both walls).
-double bulk_phi(const ProfileHostView& h, double dz, double area, double z_top, double margin) {
+// Bulk packing fraction of one profile sample of system s (slabs bulk_margin from both walls).
+double bulk_phi(const ProfileHostView& h, index_t s, double dz, double area, double z_top, double margin) {
   double sum = 0;
   int n = 0;
   for (int k = 0; k < static_cast<int>(h.extent(1)); ++k) {
     const double a = k * dz, b = a + dz;
     if (a < margin || b > z_top - margin) continue;
-    sum += h(0, k, profile::VOLUME) / (area * dz);
+    sum += h(s, k, profile::VOLUME) / (area * dz);
     ++n;
   }
   return n ? sum / n : 0;
 }
 
-}  // namespace
+// Engine checks (overlap, finiteness, lost particles) of system s alone: the message of its
+// failure, or empty. The other systems' diagnostics are replaced by harmless ones.
+std::string check_system(const Engine& e, const std::vector<Diagnostics>& d, index_t s) {
+  std::vector<Diagnostics> one(d.size());
+  one[s] = d[s];
+  try {
+    e.check(one);
+  } catch (const std::exception& ex) {
+    return ex.what();
+  }
+  return {};
+}
 
-IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
-  const ShearCase& sc = c.shear;
-  const double d = sc.bed.d;
-  const double area = sc.bed.length * sc.bed.width;
-  std::mt19937_64 rng(static_cast<std::uint64_t>(sc.seed));
-  ShearCell cell = build_shear_cell(sc, rng);
+EngineConfig engine_config(const ShearCase& sc) {
   EngineConfig cfg;
   cfg.dt = sc.dt;
-  cfg.skin = sc.skin_d * d;
-  IntruderResult res;
-  res.mode = c.tethered ? "tethered" : "untethered";
-  Progress progress(sc.settle_time + sc.shear_time + c.measure_time, static_cast<long>(cell.spec.particles.size()),
-                    sc.progress);
+  cfg.skin = sc.skin_d * sc.bed.d;
+  return cfg;
+}
 
-  // --- Phase A: load and shear the bed without the intruder; measure its bulk phi. ---------
-  double z_wall = 0, vz_wall = 0;
-  std::vector<ParticleSpec> state;
-  std::vector<double> phi_samples;
-  {
-    Engine a(cfg, MaterialTable({sc.material}), {cell.spec});
-    Controller ctl;
-    ctl.add(0, std::make_unique<GravityTerm>(sc.g));
-    auto servo0 = std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, false), cell.z_wall);
-    ServoWallTerm* servo = servo0.get();
-    ctl.add(0, std::move(servo0));
-    const long n_settle = std::lround(sc.settle_time / sc.dt), n_shear = std::lround(sc.shear_time / sc.dt);
-    const long prof_every = std::max(1L, std::lround(sc.profile_interval / sc.dt));
-    const double dz = sc.slab_d * d;
-    const int nslab = static_cast<int>(std::ceil((sc.height_d + 2) * d / dz));
-    Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::intruder::pspec", 1);
-    auto ph = Kokkos::create_mirror_view(pspec);
-    ph(0).z0 = 0;
-    ph(0).dz = dz;
-    Kokkos::deep_copy(pspec, ph);
-    ProfileView acc("segforce::intruder::acc", 1, nslab, profile::NCOL);
-    auto acc_h = Kokkos::create_mirror_view(acc);
-    for (long step = 0; step < n_settle + n_shear; ++step) {
-      if (step == n_settle) {
-        auto s2 = std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, true), servo->height(),
-                                                  servo->velocity());
-        servo = s2.get();
-        Controller next;
-        next.add(0, std::make_unique<GravityTerm>(sc.g));
-        next.add(0, std::move(s2));
-        if (sc.stabilise) next.add(0, std::make_unique<StabilisingTerm>(sc.gammadot, sc.tau_s, 0.0));
-        ctl = std::move(next);
-      }
-      ctl.update(a, sc.dt);
-      a.step();
-      if (step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
-        Kokkos::deep_copy(acc, 0.0);
-        a.accumulate_profiles(pspec, acc);
-        Kokkos::deep_copy(acc_h, acc);
-        phi_samples.push_back(bulk_phi(acc_h, dz, area, servo->height(), sc.bulk_margin_d * d));
-      }
-      if ((step + 1) % 1000 == 0) {
-        a.check(a.diagnostics());
-        progress.update(a.time(), a.step_count());
-      }
-    }
-    z_wall = servo->height();
-    vz_wall = servo->velocity();
-    state = snapshot(a);
-  }
-  const MeanError phi_me = blocking_mean(phi_samples);
-  res.phi = phi_me.mean;
-  res.phi_err = phi_me.error;
+void add_bed_terms(Controller& ctl, index_t s, const ShearCase& sc, std::unique_ptr<ServoWallTerm> servo) {
+  ctl.add(s, std::make_unique<GravityTerm>(sc.g));
+  ctl.add(s, std::move(servo));
+  if (sc.stabilise) ctl.add(s, std::make_unique<StabilisingTerm>(sc.gammadot, sc.tau_s, 0.0));
+}
 
-  // --- Phase B: insert the intruder at mid height, replacing the bed spheres it overlaps. ----
+bool same_material(const Material& a, const Material& b) {
+  return a.youngs_modulus == b.youngs_modulus && a.poisson_ratio == b.poisson_ratio &&
+         a.restitution == b.restitution && a.friction == b.friction;
+}
+
+// Phase B of one member: the bed with the intruder replacing the bed spheres it overlaps.
+SystemSpec insert_intruder(const IntruderCase& c, const ShearedBed& bed, int material, IntruderResult& res) {
+  const ShearCase& sc = c.shear;
+  const double d = sc.bed.d;
   const double r_i = 0.5 * c.size_ratio * d;
   const double rho_i = c.density_ratio * sc.bed.density;
   res.intruder_volume = 4.0 / 3.0 * M_PI * r_i * r_i * r_i;
   res.intruder_mass = rho_i * res.intruder_volume;
-  res.z0 = 0.5 * z_wall;
+  res.z0 = 0.5 * bed.z_wall;
   const Vec3 centre(0.5 * sc.bed.length, 0.5 * sc.bed.width, res.z0);
-  SystemSpec spec = cell.spec;
+  SystemSpec spec = bed.cell.spec;
   spec.particles.clear();
-  for (const ParticleSpec& p : state) {
+  for (const ParticleSpec& p : bed.state) {
     if (p.mobility == MOBILE) {
       Vec3 dx = p.x - centre;
       dx.x -= sc.bed.length * std::nearbyint(dx.x / sc.bed.length);
@@ -184,91 +150,303 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   intr.v = Vec3(sc.gammadot * res.z0, 0, 0);
   intr.radius = r_i;
   intr.density = rho_i;
-  intr.material = 1;
+  intr.material = material;
   intr.flags = c.tethered ? FLAG_TETHERED : FLAG_NONE;
-  const gid_t intruder_gid = static_cast<gid_t>(spec.particles.size());
-  spec.particles.push_back(intr);
+  spec.particles.push_back(intr);  // last: its gid is the system's first gid + size - 1
   res.particles = static_cast<long>(spec.particles.size());
-  Material mat_i = sc.material;
-  mat_i.friction = c.friction;
-  Engine b(cfg, MaterialTable({sc.material, mat_i}), {spec});
-  Controller ctl;
-  ctl.add(0, std::make_unique<GravityTerm>(sc.g));
-  ctl.add(0, std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, true), z_wall, vz_wall));
-  if (sc.stabilise) ctl.add(0, std::make_unique<StabilisingTerm>(sc.gammadot, sc.tau_s, 0.0));
-  const double m_i_g = res.intruder_mass * sc.g;
-  const double k_sp = c.spring * m_i_g / d;
-  if (c.tethered) ctl.add(0, std::make_unique<TetherTerm>(k_sp, res.z0));
+  return spec;
+}
 
-  const long sample_every = std::max(1L, std::lround(c.sample_interval / sc.dt));
-  const long max_steps = std::lround(c.measure_time / sc.dt);
-  const long check_every = std::max(sample_every, std::lround(0.25 / sc.dt));
-  std::vector<double> t_series, z_series, ratio_series;
-  const double buoyancy_scale = sc.bed.density * sc.g * res.intruder_volume;  // rho g V_i (phi applied later)
-  res.stop_reason = "time limit";
-  auto evaluate = [&]() {
-    const MeanError z = zhang_mean(z_series);
-    const MeanError zb = blocking_mean(z_series);
+// One member's measurement state in phase B.
+struct Measurement {
+  const IntruderCase* c = nullptr;
+  IntruderResult res;
+  IntruderSeries series;
+  gid_t gid = 0;  // the intruder
+  double k_sp = 0, m_i_g = 0, r_i = 0;
+  long sample_every = 1, max_steps = 0, check_every = 1;
+  bool active = true;
+
+  // z_eq, F and their errors from the height series so far.
+  void evaluate() {
+    const MeanError z = zhang_mean(series.z);
+    const MeanError zb = blocking_mean(series.z);
     res.z_eq = z.mean;
     res.z_eq_err = z.error;
     res.z_eq_err_blocking = zb.error;
     res.force = k_sp * (res.z_eq - res.z0) + m_i_g;
     res.force_err = k_sp * res.z_eq_err;
-  };
-  const double t_start = b.time();
-  long step = 0;
-  for (; step < max_steps; ++step) {
-    ctl.update(b, sc.dt);
-    b.step();
-    if ((step + 1) % sample_every == 0) {
-      Vec3 xi, vi;
-      particle_of_gid(b.state(), b.index_of_gid(), intruder_gid, xi, vi);
-      t_series.push_back(b.time() - t_start);
-      z_series.push_back(xi.z);
-      if (z_series.size() % 10 == 0) {
-        const ShellCounts sh = shell_counts(b.state(), b.geometry(0), intruder_gid, xi, r_i, c.shell * d + r_i);
-        if (sh.neighbours > 0) ratio_series.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
+  }
+
+  // The results once the measurement has ended.
+  void finish(double measured_time, double wall_s) {
+    active = false;
+    res.measured_time = measured_time;
+    res.samples = static_cast<long>(series.z.size());
+    res.wall_s = wall_s;
+    if (series.z.size() > 4) evaluate();
+    res.f_over_mg = res.force / m_i_g;
+    res.f_over_mg_err = res.force_err / m_i_g;
+    const ShearCase& sc = c->shear;
+    const double buoyancy_scale = sc.bed.density * sc.g * res.intruder_volume;  // rho g V_i (phi applied here)
+    if (res.phi > 0) {
+      res.f_over_buoyancy = res.force / (res.phi * buoyancy_scale);
+      // relative errors of F and phi add in quadrature (independent measurements)
+      const double rf = res.force != 0 ? res.force_err / std::fabs(res.force) : 0;
+      const double rp = res.phi_err / res.phi;
+      res.f_over_buoyancy_err = std::fabs(res.f_over_buoyancy) * std::sqrt(rf * rf + rp * rp);
+    }
+    const MeanError cr = blocking_mean(series.contact_ratio);
+    res.contact_ratio = cr.mean;
+    res.contact_ratio_err = cr.error;
+    if (!c->tethered) {
+      double s = 0;
+      for (double z : series.z) s += z - res.z0;
+      res.mean_displacement = series.z.empty() ? 0 : s / series.z.size();
+      const double thr = c->neutral_threshold * sc.bed.d;
+      res.classification = res.mean_displacement > thr ? "rise" : (res.mean_displacement < -thr ? "sink" : "neutral");
+      res.stop_reason = "time limit";
+    }
+  }
+};
+
+}  // namespace
+
+bool can_share_engine(const ShearCase& a, const ShearCase& b) {
+  const auto steps = [](double t, double dt) { return std::lround(t / dt); };
+  return a.dt == b.dt && a.skin_d * a.bed.d == b.skin_d * b.bed.d && same_material(a.material, b.material) &&
+         steps(a.settle_time, a.dt) == steps(b.settle_time, b.dt) &&
+         steps(a.shear_time, a.dt) == steps(b.shear_time, b.dt) &&
+         std::max(1L, steps(a.profile_interval, a.dt)) == std::max(1L, steps(b.profile_interval, b.dt));
+}
+
+std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress) {
+  if (beds.empty()) return {};
+  const ShearCase& s0 = beds.front();
+  for (const ShearCase& sc : beds)
+    if (!can_share_engine(s0, sc))
+      throw std::invalid_argument("shear_beds: beds with different dt, skin, material or phase lengths in one engine");
+  const index_t S = static_cast<index_t>(beds.size());
+  std::vector<ShearedBed> out(S);
+  std::vector<SystemSpec> specs;
+  for (index_t s = 0; s < S; ++s) {
+    std::mt19937_64 rng(static_cast<std::uint64_t>(beds[s].seed));
+    out[s].cell = build_shear_cell(beds[s], rng);
+    specs.push_back(out[s].cell.spec);
+  }
+  Engine a(engine_config(s0), MaterialTable({s0.material}), specs);
+  Controller ctl;
+  std::vector<ServoWallTerm*> servo(S);
+  for (index_t s = 0; s < S; ++s) {
+    auto term = std::make_unique<ServoWallTerm>(servo_params(beds[s], out[s].cell.wall_mass, false), out[s].cell.z_wall);
+    servo[s] = term.get();
+    ctl.add(s, std::make_unique<GravityTerm>(beds[s].g));
+    ctl.add(s, std::move(term));
+  }
+  const double dt = s0.dt;
+  const long n_settle = std::lround(s0.settle_time / dt), n_shear = std::lround(s0.shear_time / dt);
+  const long prof_every = std::max(1L, std::lround(s0.profile_interval / dt));
+  int nslab = 1;
+  Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::intruder::pspec", S);
+  auto ph = Kokkos::create_mirror_view(pspec);
+  for (index_t s = 0; s < S; ++s) {
+    const double dz = beds[s].slab_d * beds[s].bed.d;
+    nslab = std::max(nslab, static_cast<int>(std::ceil((beds[s].height_d + 2) * beds[s].bed.d / dz)));
+    ph(s).z0 = 0;
+    ph(s).dz = dz;
+  }
+  Kokkos::deep_copy(pspec, ph);
+  ProfileView acc("segforce::intruder::acc", S, nslab, profile::NCOL);
+  auto acc_h = Kokkos::create_mirror_view(acc);
+  std::vector<std::vector<double>> phi_samples(S);
+  for (long step = 0; step < n_settle + n_shear; ++step) {
+    if (step == n_settle) {  // the shear starts: the wall moves at gammadot H, the stabilising force switches on
+      Controller next;
+      for (index_t s = 0; s < S; ++s) {
+        auto term = std::make_unique<ServoWallTerm>(servo_params(beds[s], out[s].cell.wall_mass, true),
+                                                    servo[s]->height(), servo[s]->velocity());
+        servo[s] = term.get();
+        add_bed_terms(next, s, beds[s], std::move(term));
+      }
+      ctl = std::move(next);
+    }
+    ctl.update(a, dt);
+    a.step();
+    if (step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
+      Kokkos::deep_copy(acc, 0.0);
+      a.accumulate_profiles(pspec, acc);
+      Kokkos::deep_copy(acc_h, acc);
+      for (index_t s = 0; s < S; ++s) {
+        const ShearCase& sc = beds[s];
+        phi_samples[s].push_back(bulk_phi(acc_h, s, ph(s).dz, sc.bed.length * sc.bed.width, servo[s]->height(),
+                                          sc.bulk_margin_d * sc.bed.d));
       }
     }
     if ((step + 1) % 1000 == 0) {
-      b.check(b.diagnostics());
-      progress.update(sc.settle_time + sc.shear_time + b.time(), b.step_count());
+      const auto diag = a.diagnostics();
+      for (index_t s = 0; s < S; ++s)
+        if (out[s].error.empty()) out[s].error = check_system(a, diag, s);
+      progress.update(a.time(), a.step_count());
     }
-    if (c.tethered && (step + 1) % check_every == 0 && b.time() - t_start >= c.min_time && z_series.size() > 20) {
-      evaluate();
-      if (std::fabs(res.force) > 0 && res.force_err / std::fabs(res.force) < c.target_rel_error) {
-        res.stop_reason = "target uncertainty reached";
-        ++step;
-        break;
+  }
+  for (index_t s = 0; s < S; ++s) {
+    if (!out[s].error.empty()) continue;
+    out[s].z_wall = servo[s]->height();
+    out[s].vz_wall = servo[s]->velocity();
+    out[s].state = snapshot(a, s);
+    out[s].phi = blocking_mean(phi_samples[s]);
+  }
+  return out;
+}
+
+std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCase*>& cases,
+                                              const std::vector<const ShearedBed*>& beds, Progress& progress,
+                                              const IntruderDone& done) {
+  const std::size_t S = cases.size();
+  if (S == 0) return {};
+  if (beds.size() != S) throw std::invalid_argument("measure_intruders: one bed per case");
+  const ShearCase& s0 = cases.front()->shear;
+  // Materials: the bed's, then one per distinct intruder friction.
+  std::vector<Material> materials = {s0.material};
+  std::vector<int> material_of(S);
+  for (std::size_t k = 0; k < S; ++k) {
+    if (!can_share_engine(s0, cases[k]->shear))
+      throw std::invalid_argument("measure_intruders: cases with different dt, skin, material or phase lengths");
+    Material m = cases[k]->shear.material;
+    m.friction = cases[k]->friction;
+    std::size_t j = 1;
+    while (j < materials.size() && !same_material(materials[j], m)) ++j;
+    if (j == materials.size()) materials.push_back(m);
+    material_of[k] = static_cast<int>(j);
+  }
+  if (materials.size() > static_cast<std::size_t>(kMaxMaterials))
+    throw std::invalid_argument("measure_intruders: " + std::to_string(materials.size() - 1) +
+                                " distinct intruder frictions in one engine: at most " +
+                                std::to_string(kMaxMaterials - 1));
+
+  std::vector<Measurement> m(S);
+  std::vector<SystemSpec> specs;
+  std::vector<std::size_t> system_of(S);  // engine system of member k (failed beds get none)
+  Controller ctl;
+  gid_t first_gid = 0;
+  for (std::size_t k = 0; k < S; ++k) {
+    Measurement& mk = m[k];
+    const IntruderCase& c = *cases[k];
+    const ShearCase& sc = c.shear;
+    mk.c = &c;
+    mk.res.mode = c.tethered ? "tethered" : "untethered";
+    mk.res.stop_reason = "time limit";
+    if (!beds[k]->error.empty()) {
+      mk.res.error = beds[k]->error;
+      mk.active = false;
+      if (done) done(k, mk.res, mk.series);
+      continue;
+    }
+    mk.res.phi = beds[k]->phi.mean;
+    mk.res.phi_err = beds[k]->phi.error;
+    specs.push_back(insert_intruder(c, *beds[k], material_of[k], mk.res));
+    const index_t s = static_cast<index_t>(specs.size() - 1);
+    system_of[k] = s;
+    mk.gid = first_gid + static_cast<gid_t>(specs.back().particles.size() - 1);
+    first_gid += static_cast<gid_t>(specs.back().particles.size());
+    mk.r_i = 0.5 * c.size_ratio * sc.bed.d;
+    mk.m_i_g = mk.res.intruder_mass * sc.g;
+    mk.k_sp = c.spring * mk.m_i_g / sc.bed.d;
+    add_bed_terms(ctl, s, sc,
+                  std::make_unique<ServoWallTerm>(servo_params(sc, beds[k]->cell.wall_mass, true), beds[k]->z_wall,
+                                                  beds[k]->vz_wall));
+    if (c.tethered) ctl.add(s, std::make_unique<TetherTerm>(mk.k_sp, mk.res.z0));
+    mk.sample_every = std::max(1L, std::lround(c.sample_interval / sc.dt));
+    mk.max_steps = std::lround(c.measure_time / sc.dt);
+    mk.check_every = std::max(mk.sample_every, std::lround(0.25 / sc.dt));
+  }
+  std::vector<IntruderResult> results(S);
+  if (specs.empty()) {
+    for (std::size_t k = 0; k < S; ++k) results[k] = m[k].res;
+    return results;
+  }
+  Engine b(engine_config(s0), MaterialTable(materials), specs);
+  const double t_phase_a = s0.settle_time + s0.shear_time;
+  const double t_start = b.time();
+  const auto end_member = [&](std::size_t k) {
+    m[k].finish(b.time() - t_start, progress.elapsed_s());
+    if (done) done(k, m[k].res, m[k].series);
+  };
+  long max_steps = 0;
+  for (const Measurement& mk : m) max_steps = std::max(max_steps, mk.active ? mk.max_steps : 0);
+  std::size_t active = 0;
+  for (const Measurement& mk : m) active += mk.active ? 1 : 0;
+  for (long step = 0; step < max_steps && active > 0; ++step) {
+    ctl.update(b, s0.dt);
+    b.step();
+    for (std::size_t k = 0; k < S; ++k) {
+      Measurement& mk = m[k];
+      if (!mk.active || (step + 1) % mk.sample_every != 0) continue;
+      Vec3 xi, vi;
+      particle_of_gid(b.state(), b.index_of_gid(), mk.gid, xi, vi);
+      mk.series.time.push_back(b.time() - t_start);
+      mk.series.z.push_back(xi.z);
+      if (mk.series.z.size() % 10 == 0) {
+        const ShellCounts sh = shell_counts(b.state(), b.geometry(static_cast<index_t>(system_of[k])), mk.gid, xi,
+                                            mk.r_i, mk.c->shell * mk.c->shear.bed.d + mk.r_i);
+        if (sh.neighbours > 0) mk.series.contact_ratio.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
+      }
+    }
+    if ((step + 1) % 1000 == 0) {
+      const auto diag = b.diagnostics();
+      for (std::size_t k = 0; k < S; ++k) {
+        if (!m[k].active) continue;
+        const std::string err = check_system(b, diag, static_cast<index_t>(system_of[k]));
+        if (err.empty()) continue;
+        m[k].res.error = err;
+        end_member(k);
+        --active;
+      }
+      progress.update(t_phase_a + b.time(), b.step_count());
+    }
+    for (std::size_t k = 0; k < S; ++k) {
+      Measurement& mk = m[k];
+      if (!mk.active) continue;
+      bool stop = step + 1 >= mk.max_steps;
+      if (mk.c->tethered && (step + 1) % mk.check_every == 0 && b.time() - t_start >= mk.c->min_time &&
+          mk.series.z.size() > 20) {
+        mk.evaluate();
+        if (std::fabs(mk.res.force) > 0 && mk.res.force_err / std::fabs(mk.res.force) < mk.c->target_rel_error) {
+          mk.res.stop_reason = "target uncertainty reached";
+          stop = true;
+        }
+      }
+      if (stop) {
+        end_member(k);
+        --active;
       }
     }
   }
-  progress.finish();
-  res.measured_time = b.time() - t_start;
-  res.samples = static_cast<long>(z_series.size());
-  res.wall_s = progress.elapsed_s();
-  if (z_series.size() > 4) evaluate();
-  res.f_over_mg = res.force / m_i_g;
-  res.f_over_mg_err = res.force_err / m_i_g;
-  if (res.phi > 0) {
-    res.f_over_buoyancy = res.force / (res.phi * buoyancy_scale);
-    // relative errors of F and phi add in quadrature (independent measurements)
-    const double rf = res.force != 0 ? res.force_err / std::fabs(res.force) : 0;
-    const double rp = res.phi_err / res.phi;
-    res.f_over_buoyancy_err = std::fabs(res.f_over_buoyancy) * std::sqrt(rf * rf + rp * rp);
-  }
-  const MeanError cr = blocking_mean(ratio_series);
-  res.contact_ratio = cr.mean;
-  res.contact_ratio_err = cr.error;
-  if (!c.tethered) {
-    double s = 0;
-    for (double z : z_series) s += z - res.z0;
-    res.mean_displacement = z_series.empty() ? 0 : s / z_series.size();
-    const double thr = c.neutral_threshold * d;
-    res.classification = res.mean_displacement > thr ? "rise" : (res.mean_displacement < -thr ? "sink" : "neutral");
-    res.stop_reason = "time limit";
-  }
+  for (std::size_t k = 0; k < S; ++k) results[k] = m[k].res;
+  return results;
+}
 
+IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
+  const ShearCase& sc = c.shear;
+  Progress progress(sc.settle_time + sc.shear_time + c.measure_time, sc.particles, sc.progress);
+  const std::vector<ShearedBed> beds = shear_beds({sc}, progress);
+  if (!beds[0].error.empty()) throw std::runtime_error(beds[0].error);
+  IntruderSeries series;
+  IntruderResult res =
+      measure_intruders({&c}, {&beds[0]}, progress, [&](std::size_t, const IntruderResult&, const IntruderSeries& s) {
+        series = s;
+      })[0];
+  progress.finish();
+  if (!res.error.empty()) throw std::runtime_error(res.error);
+  res.wall_s = progress.elapsed_s();
+  write_intruder_output(c, res, series, resolved);
+  return res;
+}
+
+void write_intruder_output(const IntruderCase& c, const IntruderResult& res, const IntruderSeries& series,
+                           const CaseReader& resolved, const std::function<void(H5Output&)>& extra) {
+  const ShearCase& sc = c.shear;
+  const double k_sp = c.spring * (res.intruder_mass * sc.g) / sc.bed.d;  // as in measure_intruders
   H5Output out(sc.output);
   out.attr("/", "segforce_version", kVersion);
   out.attr("/", "git_commit", kGitCommit);
@@ -281,9 +459,9 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   out.attr("/case", "box_width", c.width_d, "d");
   out.attr("/case", "box_rule", "length and width at least 3 R d");
   out.attr("/case", "spring_constant", k_sp, "N/m");
-  out.dataset("/intruder/time", t_series, 1, "s");
-  out.dataset("/intruder/z", z_series, 1, "m");
-  out.dataset("/intruder/contact_ratio", ratio_series, 1, "");
+  out.dataset("/intruder/time", series.time, 1, "s");
+  out.dataset("/intruder/z", series.z, 1, "m");
+  out.dataset("/intruder/contact_ratio", series.contact_ratio, 1, "");
   const std::string g = "/results";
   out.attr(g, "mode", res.mode);
   out.attr(g, "stop_reason", res.stop_reason);
@@ -308,10 +486,10 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
     out.attr(g, "mean_displacement", res.mean_displacement, "m");
     out.attr(g, "classification", res.classification);
   }
+  if (extra) extra(out);
   out.attr("/", "wall_time", res.wall_s, "s");
   out.attr("/", "status", "finished");
   out.commit();
-  return res;
 }
 
 }  // namespace segforce

@@ -3,8 +3,12 @@
 // diameter R d and density R_rho rho replaces the bed spheres at mid height. Tethered: a vertical
 // spring -k_sp (z - z0) measures the bed force F = k_sp (z_eq - z0) + m_i g. Untethered: the
 // intruder is free and rises, sinks or stays (neutral).
+#include "host/io/h5.hpp"
+#include "host/measure/stats.hpp"
+#include "host/run/progress.hpp"
 #include "host/run/shear.hpp"
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -46,8 +50,52 @@ struct IntruderResult {
   std::string classification;                            // untethered: rise / sink / neutral
   double wall_s = 0;
   long particles = 0;
+  std::string error;  // batched phases only: why this member's system failed (no results then)
 };
 
 IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved);
+
+// --- The phases of run_intruder, for one case or for a batch of cases in one engine ---------
+// run_intruder is shear_beds, measure_intruders and write_intruder_output for a batch of one;
+// the campaign runner (host/campaign/) batches many. The systems of an engine are independent
+// (kernels/engine.hpp: a system's trajectory does not change by one bit with its batch), so a
+// case gives the same results alone and in any batch.
+
+// Phase A result: one bed loaded and sheared without the intruder.
+struct ShearedBed {
+  ShearCell cell;                   // as built; phase B starts from its walls and box
+  std::vector<ParticleSpec> state;  // every particle after the shear, in gid order
+  double z_wall = 0, vz_wall = 0;   // servo at the end: top wall height (m), vertical speed (m/s)
+  MeanError phi;                    // bulk packing fraction (blocking over the profile samples)
+  std::string error;                // non-empty: this bed's system failed; no state
+};
+
+// Whether two cases can share an engine in phase A (same dt, skin, bed material, loading,
+// shear and profile steps) and in phase B (the same, and the intruder materials fit the
+// engine's material table: kMaxMaterials - 1 distinct intruder frictions).
+bool can_share_engine(const ShearCase& a, const ShearCase& b);
+
+// Phase A for beds that can share an engine (throws std::invalid_argument otherwise). A bed whose
+// system fails gets `error` and the others go on.
+std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress);
+
+struct IntruderSeries {
+  std::vector<double> time, z, contact_ratio;  // s (from insertion), m, N_c / N_n
+};
+
+// Called once per member, as soon as it has finished (target uncertainty reached, time limit, or
+// failure: result.error set). Its system keeps stepping, ignored, until the batch is done.
+using IntruderDone = std::function<void(std::size_t member, const IntruderResult&, const IntruderSeries&)>;
+
+// Phase B: inserts each case's intruder into its bed (beds[k] for cases[k]; beds may repeat) and
+// measures all of them in one engine. Cases must share an engine (can_share_engine) and use at
+// most kMaxMaterials - 1 distinct intruder frictions.
+std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCase*>& cases,
+                                              const std::vector<const ShearedBed*>& beds, Progress& progress,
+                                              const IntruderDone& done = {});
+
+// The run's output file (resolved case, series, results); `extra` adds to it before the commit.
+void write_intruder_output(const IntruderCase& c, const IntruderResult& res, const IntruderSeries& series,
+                           const CaseReader& resolved, const std::function<void(H5Output&)>& extra = {});
 
 }  // namespace segforce
