@@ -1,5 +1,6 @@
 // segforce command line: thin; each subcommand calls into host/.
 #include "host/case/reader.hpp"
+#include "host/cli/campaign_commands.hpp"
 #include "host/io/h5.hpp"
 #include "host/io/summary.hpp"
 #include "host/run/kokkos_init.hpp"
@@ -22,6 +23,8 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string(segforce::kVersion) + " (" + segforce::kGitCommit + ")");
   int threads = 0;
   app.add_option("--threads", threads, "CPU threads for the OpenMP backend (default: OMP_NUM_THREADS or all)");
+  int device_id = -1;
+  app.add_option("--device-id", device_id, "GPU to run on (Kokkos device id; one process per GPU)");
 
   auto* run = app.add_subcommand("run", "run a case file (TOML)");
   std::string case_path, output;
@@ -45,7 +48,11 @@ int main(int argc, char** argv) {
   summary->add_option("file", summary_path, "segforce HDF5 output (an unfinished NAME.part is found too)")->required();
   summary->add_flag("--json", summary_json, "one JSON object (keys: file, status, run, case, profiles, results)");
 
+  segforce::CampaignCommands campaign(app);  // campaign, fit, predict, phase
+
   CLI11_PARSE(app, argc, argv);
+
+  if (const int rc = campaign.run_analysis(); rc >= 0) return rc;  // no Kokkos needed
 
   if (*summary) {  // no Kokkos needed
     try {
@@ -63,8 +70,13 @@ int main(int argc, char** argv) {
     }
   }
 
-  Kokkos::ScopeGuard kokkos(segforce::kokkos_settings(threads));
+  Kokkos::ScopeGuard kokkos(segforce::kokkos_settings(threads, device_id));
   try {
+    if (campaign.campaign_chosen()) {
+      std::printf("segforce %s (%s), backend %s, %d threads\n", segforce::kVersion, segforce::kGitCommit,
+                  segforce::ExecSpace::name(), segforce::concurrency());
+      return campaign.run_campaign();
+    }
     if (*rheo) {
       std::ifstream in(rheo_case);
       std::stringstream text;

@@ -1,5 +1,6 @@
 #include "host/io/h5.hpp"
 
+#include <algorithm>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -104,6 +105,26 @@ void H5Output::dataset(const std::string& path, const std::vector<double>& data,
     H5Tclose(type);
     H5Dclose(dd);
   }
+}
+
+void H5Output::strings(const std::string& path, const std::vector<std::string>& data) {
+  const std::string parent = parent_of(path);
+  if (parent != "/") H5Gclose(group(parent));
+  std::size_t width = 1;
+  for (const auto& s : data) width = std::max(width, s.size() + 1);
+  std::vector<char> buf(width * data.size(), '\0');
+  for (std::size_t i = 0; i < data.size(); ++i) std::copy(data[i].begin(), data[i].end(), buf.begin() + i * width);
+  hid_t type = H5Tcopy(H5T_C_S1);
+  H5Tset_size(type, width);
+  H5Tset_strpad(type, H5T_STR_NULLTERM);
+  hsize_t dims[1] = {data.size()};
+  hid_t space = H5Screate_simple(1, dims, nullptr);
+  hid_t d = H5Dcreate2(file_, path.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  const herr_t st = d < 0 ? -1 : (data.empty() ? 0 : H5Dwrite(d, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()));
+  if (d >= 0) H5Dclose(d);
+  H5Sclose(space);
+  H5Tclose(type);
+  if (st < 0) fail("dataset " + path);
 }
 
 void H5Output::append(const std::string& path, double value, const std::string& unit) {

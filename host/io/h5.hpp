@@ -28,6 +28,8 @@ class H5Output {
   // A 1-D or 2-D dataset of doubles (rows x cols, row-major); `unit` stored as attribute.
   void dataset(const std::string& path, const std::vector<double>& data, std::size_t cols = 1,
                const std::string& unit = "");
+  // A 1-D dataset of strings (fixed length: the longest plus its terminator; h5py reads bytes).
+  void strings(const std::string& path, const std::vector<std::string>& data);
   // Time series: extendible 1-D datasets grown by one value per call.
   void append(const std::string& path, double value, const std::string& unit = "");
   void flush();

@@ -1,0 +1,51 @@
+#pragma once
+// `segforce campaign FILE`: runs a campaign's members, batched, resumable, shardable.
+//
+// Batching: members whose cells can share an engine (host/run/intruder.hpp: can_share_engine)
+// run together, up to a member and a particle limit per batch. Within a batch, members with the
+// same bed (same cell, seed and flow; they differ only in the intruder) share phase A, which is
+// exact: the bed's trajectory does not depend on what is later inserted into it. Phase B has one
+// system per member; a member that finishes early is written at once and its system keeps
+// stepping, ignored, until the last member of its batch is done (at most the time limit).
+//
+// Resume: a member is done when its file exists, is complete (written as .part, renamed when
+// complete) and carries the member's key (a hash of its resolved case). Done members are read,
+// not run; cut-off ones (only a .part) and failed ones are run again.
+#include "host/campaign/campaign.hpp"
+#include "host/campaign/table.hpp"
+
+#include <cstdio>
+#include <string>
+
+namespace segforce {
+
+struct CampaignOptions {
+  Shard shard;
+  std::size_t max_members = 0;  // per batch; 0: 16 on a host backend, 512 on a device
+  long max_particles = 0;       // per batch; 0: 400,000 on a host backend, 20,000,000 on a device
+  bool progress = true;
+  bool dry_run = false;         // print the members and the batches, run nothing
+  std::string output;           // the table (default: campaign.output, with .shard-K-of-N for a shard)
+  std::FILE* log = stdout;
+};
+
+struct CampaignRun {
+  ResultsTable table;
+  std::string table_path;
+  std::size_t in_shard = 0, already_done = 0, ran = 0, failed = 0, batches = 0;
+  double wall_s = 0;
+  long long particle_steps = 0;  // measurement and shear steps summed over the batches' systems
+};
+
+CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o);
+
+// The table of a shard from the member files alone (nothing is run).
+ResultsTable collect_campaign(const Campaign& c, const Shard& shard = {});
+
+// Where the table of a shard goes: OUTPUT, or OUTPUT without .h5 + ".shard-K-of-N.h5".
+std::string campaign_table_path(const Campaign& c, const Shard& shard, const std::string& override_path = "");
+
+// A Slurm job-array script running the campaign in `shards` parts, one GPU each, and the merge.
+std::string slurm_script(const Campaign& c, int shards, const std::string& exe);
+
+}  // namespace segforce

@@ -1,0 +1,196 @@
+#include "host/cli/campaign_commands.hpp"
+
+#include "host/campaign/analysis.hpp"
+#include "host/campaign/runner.hpp"
+#include "host/io/h5.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <filesystem>
+#include <unistd.h>
+
+namespace segforce {
+
+namespace {
+
+std::vector<ResultsTable> read_tables(const std::vector<std::string>& paths) {
+  std::vector<ResultsTable> t;
+  for (const auto& p : paths) t.push_back(read_results_table(p));
+  return t;
+}
+
+std::string self_exe() {
+  std::error_code ec;
+  const auto p = std::filesystem::read_symlink("/proc/self/exe", ec);
+  return ec ? std::string("segforce") : p.string();
+}
+
+std::string figure_command(const std::string& table, const std::vector<std::string>& figures, const std::string& fit) {
+  std::string s = "python3 plots/paper_figures.py " + table;
+  if (!fit.empty()) s += " --fit " + fit;
+  if (!figures.empty()) {
+    s += " --fig";
+    for (const auto& f : figures) s += " " + f;
+  }
+  return s;
+}
+
+}  // namespace
+
+CampaignCommands::CampaignCommands(CLI::App& app) {
+  campaign_ = app.add_subcommand("campaign", "run a campaign file: every member, batched, resumable (docs/campaigns.md)");
+  campaign_->add_option("file", file_, "campaign file (TOML: [campaign], [[sweep]] blocks, the base case)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  campaign_->add_option("--shard", shard_, "run the K-th of N disjoint parts (round robin over the members), e.g. 2/8");
+  campaign_->add_option("--batch", batch_, "at most this many members per batched engine (1: one by one)");
+  campaign_->add_option("--batch-particles", batch_particles_, "at most this many spheres per batched engine");
+  campaign_->add_option("-o,--output", output_, "results table (default: campaign.output, .shard-K-of-N for a shard)");
+  campaign_->add_flag("--dry-run", dry_run_, "list the members and the batches, run nothing");
+  campaign_->add_flag("--collect", collect_, "write the table from the member files only, run nothing");
+  campaign_->add_option("--slurm", slurm_, "print a Slurm job-array script of N shards (one GPU each), run nothing");
+  campaign_->add_option("--merge", merge_, "merge these shard tables into the campaign's table, run nothing");
+  campaign_->add_flag("-q,--quiet", quiet_, "no progress line");
+
+  fit_ = app.add_subcommand("fit", "fit f(R) to F/(phi rho g V_i) of campaign results tables");
+  fit_->add_option("tables", tables_, "results tables (segforce campaign)")->required()->check(CLI::ExistingFile);
+  fit_->add_option("-o,--output", fit_output_, "fit file (default: the first table without .h5, plus _fit.h5)");
+  fit_->add_flag("--all-friction", all_friction_, "include intruders whose friction differs from the bed's");
+  fit_->add_flag("--json", json_, "print the result as one JSON object");
+
+  predict_ = app.add_subcommand("predict", "rise or sink for a size ratio R and density ratio R_rho");
+  predict_->add_option("R", R_, "size ratio d_i / d")->required()->check(CLI::PositiveNumber);
+  predict_->add_option("R_rho", R_rho_, "density ratio rho_i / rho")->required()->check(CLI::PositiveNumber);
+  predict_->add_option("--fit", fit_file_, "fit file of segforce fit (default: the paper's f(R) and phi = 0.55)")
+      ->check(CLI::ExistingFile);
+  predict_->add_option("--phi", phi_, "packing fraction (default: the fit file's, or 0.55)");
+
+  phase_ = app.add_subcommand("phase", "phase diagram: untethered outcomes against the neutral curve R_rho = phi f(R)");
+  phase_->add_option("tables", tables_, "results tables with untethered members")->required()->check(CLI::ExistingFile);
+  phase_->add_option("--fit", fit_file_, "fit file (default: the paper's f(R) and phi = 0.55)")->check(CLI::ExistingFile);
+  phase_->add_option("--phi", phi_, "packing fraction (default: the fit file's, or 0.55)");
+}
+
+int CampaignCommands::run_analysis() const {
+  try {
+    if (*fit_) {
+      const CampaignFit f = fit_campaign(read_tables(tables_), tables_, all_friction_);
+      std::string out = fit_output_;
+      if (out.empty()) {
+        out = tables_.front();
+        if (out.size() > 3 && out.compare(out.size() - 3, 3, ".h5") == 0) out.resize(out.size() - 3);
+        out += "_fit.h5";
+      }
+      write_campaign_fit(f, out);
+      if (json_) {
+        nlohmann::json j;
+        j["ok"] = f.fit.ok;
+        j["message"] = f.fit.message;
+        j["points"] = f.fit.points;
+        j["chi2"] = f.fit.chi2;
+        j["dof"] = f.fit.dof;
+        for (int k = 0; k < 4; ++k) {
+          j["parameters"][f.fit.names[k]] = f.fit.p(k);
+          j["errors"][f.fit.names[k]] = f.fit.err(k);
+          j["errors_scaled"][f.fit.names[k]] = f.fit.err_scaled()(k);
+          for (int l = 0; l < 4; ++l) j["covariance"][k][l] = f.fit.cov(k, l);
+        }
+        j["f1"] = {f.shape.f1.value, f.shape.f1.error};
+        j["inv_phi"] = {f.inv_phi.value, f.inv_phi.error};
+        j["f_max"] = {f.shape.f_max.value, f.shape.f_max.error};
+        j["R_max"] = {f.shape.R_max.value, f.shape.R_max.error};
+        j["fit_file"] = out;
+        std::printf("%s\n", j.dump(2).c_str());
+      } else {
+        std::printf("%s", campaign_fit_text(f).c_str());
+        std::printf("fit written to %s\n", out.c_str());
+        std::printf("figure (Fig. 3a): %s\n", figure_command(tables_.front(), {"3a"}, out).c_str());
+      }
+      return f.fit.ok ? 0 : 1;
+    }
+    if (*predict_ || *phase_) {
+      ForceModel m;
+      if (!fit_file_.empty()) m = read_force_model(fit_file_);
+      if (phi_ > 0) {
+        m.phi = phi_;
+        m.phi_err = 0;
+      }
+      if (*predict_) {
+        const Prediction p = predict(m, R_, R_rho_);
+        std::printf("R = %g, R_rho = %g: %s\n", R_, R_rho_, p.verdict.c_str());
+        std::printf("  neutral density ratio phi f(R) = %.4f +- %.4f  (f(R) from %s, phi = %.4f)\n", p.neutral.value,
+                    p.neutral.error, m.source.c_str(), m.phi);
+        std::printf("  margin phi f(R) - R_rho      = %+.4f +- %.4f  (> 0 rises)\n", p.margin.value, p.margin.error);
+        std::printf("  predicted F / (m_i g)        = %.4f +- %.4f\n", p.f_over_mg.value, p.f_over_mg.error);
+        return 0;
+      }
+      const PhaseComparison c = compare_phase(m, phase_entries(read_tables(tables_)));
+      std::printf("%s", phase_text(c, m).c_str());
+      std::printf("figure (Fig. 4a): %s\n", figure_command(tables_.front(), {"4a"}, fit_file_).c_str());
+      return 0;
+    }
+  } catch (const IoError& e) {
+    std::fprintf(stderr, "segforce: %s\n", e.what());
+    return 3;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "segforce: error: %s\n", e.what());
+    return 1;
+  }
+  return -1;
+}
+
+int CampaignCommands::run_campaign() const {
+  const Campaign c = read_campaign(file_);
+  CampaignOptions o;
+  o.shard = parse_shard(shard_);
+  o.max_members = batch_;
+  o.max_particles = batch_particles_;
+  o.progress = !quiet_;
+  o.dry_run = dry_run_;
+  o.output = output_;
+  if (slurm_ > 0) {
+    std::printf("%s", slurm_script(c, slurm_, self_exe()).c_str());
+    return 0;
+  }
+  if (!merge_.empty()) {
+    std::vector<ResultsTable> parts = read_tables(merge_);
+    for (std::size_t k = 0; k < parts.size(); ++k)
+      if (parts[k].campaign_key != c.key)
+        throw CaseError(merge_[k] + " is a table of campaign " + parts[k].campaign_name + " with other members than " +
+                        file_ + " (campaign keys differ)");
+    std::vector<std::string> conflicts;
+    const ResultsTable m = merge_results_tables(parts, &conflicts);
+    const std::string out = campaign_table_path(c, Shard{}, output_);
+    write_results_table(m, out);
+    std::printf("merged %zu tables into %s: %zu finished, %zu failed, %zu pending of %zu members\n", parts.size(),
+                out.c_str(), m.count(kMemberFinished), m.count(kMemberFailed), m.count(kMemberPending), m.rows.size());
+    for (const auto& n : conflicts) std::printf("  warning: %s finished in two tables with different results\n", n.c_str());
+    return m.count(kMemberPending) + m.count(kMemberFailed) == 0 ? 0 : 4;
+  }
+  if (collect_) {
+    const ResultsTable t = collect_campaign(c, o.shard);
+    const std::string out = campaign_table_path(c, o.shard, output_);
+    write_results_table(t, out);
+    std::printf("table of %s from its member files: %zu finished, %zu failed, %zu pending -> %s\n", c.name.c_str(),
+                t.count(kMemberFinished), t.count(kMemberFailed), t.count(kMemberPending), out.c_str());
+    return 0;
+  }
+  const CampaignRun r = segforce::run_campaign(c, o);
+  if (dry_run_) return 0;
+  std::printf("campaign %s: %zu members in this shard, %zu done before, %zu run now (%zu failed) in %zu batches, "
+              "%.0f s, %.3g particle-steps/s\n",
+              c.name.c_str(), r.in_shard, r.already_done, r.ran + r.failed, r.failed, r.batches, r.wall_s,
+              r.wall_s > 0 ? r.particle_steps / r.wall_s : 0.0);
+  std::printf("results table written to %s\n", r.table_path.c_str());
+  if (o.shard.whole()) {
+    std::printf("fit f(R): segforce fit %s\n", r.table_path.c_str());
+    std::printf("figures: %s\n", figure_command(r.table_path, c.figures, "").c_str());
+  } else {
+    std::printf("when every shard is done: segforce campaign %s --merge <the %d shard tables>\n", file_.c_str(),
+                o.shard.n);
+  }
+  return r.failed ? 4 : 0;
+}
+
+}  // namespace segforce

@@ -1,0 +1,36 @@
+#pragma once
+// Subcommands for campaigns and their analysis (docs/campaigns.md):
+//   segforce campaign FILE [--shard K/N] [--batch N] [--batch-particles N] [--dry-run]
+//                          [--slurm N] [--merge TABLE...] [--collect] [-o OUT] [-q]
+//   segforce fit TABLE... [-o FIT.h5] [--all-friction] [--json]
+//   segforce predict R R_rho [--fit FIT.h5] [--phi PHI]
+//   segforce phase TABLE... [--fit FIT.h5] [--phi PHI]
+// fit, predict and phase need no Kokkos; campaign runs members and does.
+#include <CLI/CLI.hpp>
+
+#include <string>
+#include <vector>
+
+namespace segforce {
+
+class CampaignCommands {
+ public:
+  explicit CampaignCommands(CLI::App& app);
+  // fit, predict or phase when one was chosen (exit status), else -1. Runs before Kokkos starts.
+  int run_analysis() const;
+  bool campaign_chosen() const { return campaign_->parsed(); }
+  // The campaign subcommand (Kokkos initialised). Exit status.
+  int run_campaign() const;
+
+ private:
+  CLI::App *campaign_, *fit_, *predict_, *phase_;
+  std::string file_, shard_ = "1/1", output_, fit_output_, fit_file_;
+  std::vector<std::string> merge_, tables_;
+  std::size_t batch_ = 0;
+  long batch_particles_ = 0;
+  int slurm_ = 0;
+  bool dry_run_ = false, collect_ = false, quiet_ = false, all_friction_ = false, json_ = false;
+  double R_ = 0, R_rho_ = 0, phi_ = 0;
+};
+
+}  // namespace segforce
