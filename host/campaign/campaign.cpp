@@ -180,7 +180,9 @@ Campaign read_campaign(const std::string& path) {
   return read_campaign_text(buf.str(), path);
 }
 
-Campaign read_campaign_text(const std::string& text, const std::string& file) {
+namespace {
+
+toml::value parse_file_text(const std::string& text, const std::string& file) {
   toml::value root;
   try {
     std::istringstream in(text);
@@ -189,6 +191,44 @@ Campaign read_campaign_text(const std::string& text, const std::string& file) {
     throw CaseError(file + ": not a valid TOML file:\n" + e.what());
   }
   if (!root.is_table()) throw CaseError(file + ": the top level must be a table");
+  return root;
+}
+
+using Blocks = std::vector<std::pair<toml::value, std::string>>;  // block, where (for messages)
+
+// The [[sweep]] blocks of a campaign file's root: those of its included files (recursively; their
+// bases are not used), then its own.
+Blocks sweep_blocks(const toml::value& root, const std::string& file, int depth) {
+  Blocks blocks;
+  const auto& top = root.as_table();
+  if (top.count("campaign") && top.at("campaign").is_table() && top.at("campaign").as_table().count("include")) {
+    const toml::value& inc = top.at("campaign").as_table().at("include");
+    if (!inc.is_array()) fail(file, "campaign.include", "must be a list of campaign files, e.g. [\"fig2ab.toml\"]");
+    if (depth >= 8) fail(file, "campaign.include", "includes nest deeper than 8 (a cycle?)");
+    for (const auto& e : inc.as_array()) {
+      if (!e.is_string()) fail(file, "campaign.include", "element " + toml::format(e) + " is not a file name");
+      const std::string path = (std::filesystem::path(file).parent_path() / e.as_string().str).string();
+      std::ifstream in(path, std::ios::binary);
+      if (!in) fail(file, "campaign.include", "cannot open " + path);
+      std::stringstream buf;
+      buf << in.rdbuf();
+      for (auto& b : sweep_blocks(parse_file_text(buf.str(), path), path, depth + 1)) blocks.push_back(std::move(b));
+    }
+  }
+  if (top.count("sweep")) {
+    const toml::value& sweeps = top.at("sweep");
+    if (!sweeps.is_array() || sweeps.as_array().empty())
+      fail(file, "sweep", "must be one or more [[sweep]] blocks (an array of tables)");
+    for (std::size_t b = 0; b < sweeps.as_array().size(); ++b)
+      blocks.emplace_back(sweeps.as_array()[b], file + " sweep[" + std::to_string(b) + "]");
+  }
+  return blocks;
+}
+
+}  // namespace
+
+Campaign read_campaign_text(const std::string& text, const std::string& file) {
+  toml::value root = parse_file_text(text, file);
   Campaign c;
   c.path = file;
   auto& top = root.as_table();
@@ -201,9 +241,9 @@ Campaign read_campaign_text(const std::string& text, const std::string& file) {
   }
   for (const auto& [k, v] : meta) {
     (void)v;
-    if (k != "name" && k != "output" && k != "member_dir" && k != "figures" && k != "description")
+    if (k != "name" && k != "output" && k != "member_dir" && k != "figures" && k != "description" && k != "include")
       throw CaseError(file + ": unknown field campaign." + k +
-                      "; known fields of [campaign]: description, figures, member_dir, name, output");
+                      "; known fields of [campaign]: description, figures, include, member_dir, name, output");
   }
   const std::string stem = std::filesystem::path(file).stem().string();
   c.name = string_field(meta, "name", stem.empty() ? "campaign" : stem, file, "campaign.name");
@@ -223,11 +263,8 @@ Campaign read_campaign_text(const std::string& text, const std::string& file) {
     }
   }
 
-  // [[sweep]] blocks
-  if (!top.count("sweep")) throw CaseError(file + ": no [[sweep]] block: a campaign needs at least one");
-  const toml::value& sweeps = top.at("sweep");
-  if (!sweeps.is_array() || sweeps.as_array().empty())
-    fail(file, "sweep", "must be one or more [[sweep]] blocks (an array of tables)");
+  const Blocks blocks = sweep_blocks(root, file, 0);
+  if (blocks.empty()) throw CaseError(file + ": no [[sweep]] block (nor campaign.include): a campaign needs at least one");
   std::string known_symbols = "label, tethered";
   for (const SweepVariable& v : sweep_variables()) known_symbols += std::string(", ") + v.symbol;
 
@@ -242,29 +279,29 @@ Campaign read_campaign_text(const std::string& text, const std::string& file) {
                " (and campaign.member_dir) instead");
 
   std::map<std::string, std::size_t> by_key;  // member key -> index
-  for (std::size_t b = 0; b < sweeps.as_array().size(); ++b) {
-    const toml::value& block = sweeps.as_array()[b];
-    const std::string where = "sweep[" + std::to_string(b) + "]";
-    if (!block.is_table()) fail(file, where, "must be a table");
+  for (std::size_t b = 0; b < blocks.size(); ++b) {
+    const toml::value& block = blocks[b].first;
+    const std::string where = blocks[b].second;
+    if (!block.is_table()) throw CaseError(where + ": must be a table");
     const auto& bt = block.as_table();
     for (const auto& [k, v] : bt) {
       (void)v;
       bool ok = k == "label" || k == "tethered";
       for (const SweepVariable& var : sweep_variables()) ok = ok || k == var.symbol;
-      if (!ok) throw CaseError(file + ": unknown field " + where + "." + k + "; known fields of [[sweep]]: " + known_symbols);
+      if (!ok) throw CaseError(where + ": unknown field " + k + "; known fields of [[sweep]]: " + known_symbols);
     }
     if (bt.count("R_rho") && bt.count("rho_i"))
-      fail(file, where, "sets both R_rho and rho_i: give one (rho_i sets R_rho = rho_i / rho)");
-    const std::string label = string_field(bt, "label", "block " + std::to_string(b), file, where + ".label");
+      throw CaseError(where + ": sets both R_rho and rho_i: give one (rho_i sets R_rho = rho_i / rho)");
+    const std::string label = string_field(bt, "label", "block " + std::to_string(b), where, "label");
     if (bt.count("tethered") && !bt.at("tethered").is_boolean())
-      fail(file, where + ".tethered", "must be true or false, got " + toml::format(bt.at("tethered")));
+      fail(where, "tethered", "must be true or false, got " + toml::format(bt.at("tethered")));
     c.labels.push_back(label);
     std::vector<const SweepVariable*> vars;
     std::vector<std::vector<double>> lists;
     for (const SweepVariable& var : sweep_variables())
       if (bt.count(var.symbol)) {
         vars.push_back(&var);
-        lists.push_back(sweep_values(bt.at(var.symbol), var, file, where + "." + var.symbol));
+        lists.push_back(sweep_values(bt.at(var.symbol), var, where, var.symbol));
       }
     // Cartesian product, the last quantity fastest.
     std::vector<std::size_t> pos(vars.size(), 0);
@@ -282,7 +319,7 @@ Campaign read_campaign_text(const std::string& text, const std::string& file) {
       }
       if (bt.count("tethered")) set_field(mt, "intruder", "tethered", bt.at("tethered"));
       set_field(mt, "run", "progress", toml::value(false));
-      const std::string what = file + " " + where + " (" + desc + ")";
+      const std::string what = where + " (" + desc + ")";
       try {
         if (rho_i > 0) {  // R_rho from the member's own bed density (its default when not set)
           CaseReader probe = CaseReader::from_string(case_text(mt), what);

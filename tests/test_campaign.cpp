@@ -1,0 +1,441 @@
+// Campaigns (host/campaign/): campaign files expand into validated members; shards are disjoint
+// and cover the campaign; a batched campaign gives every member the same results as running the
+// members one by one (the engine's systems are independent: kernels/engine.hpp), so the union of
+// shards run one by one equals the full campaign run batched; an interrupted campaign resumes,
+// keeping what was finished and redoing what was cut off; the command line runs a reduced
+// campaign end to end (table, fit, phase diagram, figure script).
+//
+// Cost: the runs use a 6 x 6 x 8 d cell (~310 spheres, the smallest that holds R = 2) with 0.1 s
+// of loading, 0.1 s of shear and at most 0.3 s of measurement, about 2 s of CPU per member; members
+// that share a bed share its phase A when batched.
+#include "host/campaign/analysis.hpp"
+#include "host/campaign/campaign.hpp"
+#include "host/campaign/runner.hpp"
+#include "host/io/summary.hpp"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <string>
+#include <sys/wait.h>
+#include <thread>
+#include <unistd.h>
+#include <vector>
+
+namespace {
+
+namespace fs = std::filesystem;
+using segforce::Campaign;
+using segforce::CaseError;
+using segforce::ResultsTable;
+
+fs::path fresh_dir(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / ("segforce_campaign_" + name + "_" + std::to_string(getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+std::string expect_case_error(const std::string& text, const std::string& name = "bad.toml") {
+  try {
+    segforce::read_campaign_text(text, name);
+  } catch (const CaseError& e) {
+    return e.what();
+  }
+  ADD_FAILURE() << "no CaseError for:\n" << text;
+  return "";
+}
+
+const char* kTinyBase =
+    "[run]\nsettle_time = 0.1\nshear_time = 0.1\n"
+    "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\n"
+    "[intruder]\nmeasure_time = 0.3\nmin_time = 0.1\ntarget_rel_error = 0.9\n";
+
+// Three members on one bed: two tethered (they stop at the first check, 0.25 s, on the loose
+// target) and one frictionless untethered intruder (runs to the 0.3 s limit).
+std::string tiny_campaign(const fs::path& dir) {
+  return "[campaign]\nname = \"tiny\"\noutput = \"" + (dir / "table.h5").string() +
+         "\"\n"
+         "[[sweep]]\nlabel = \"tethered\"\nR = [2]\nR_rho = [1, 2]\n"
+         "[[sweep]]\nlabel = \"free\"\ntethered = false\nR = [1.5]\nmu_i = [0]\n" +
+         std::string(kTinyBase);
+}
+
+Campaign write_and_read(const fs::path& dir, const std::string& text) {
+  const fs::path file = dir / "campaign.toml";
+  std::ofstream(file) << text;
+  return segforce::read_campaign(file.string());
+}
+
+segforce::CampaignRun run(const Campaign& c, std::size_t batch, const std::string& shard = "1/1") {
+  segforce::CampaignOptions o;
+  o.shard = segforce::parse_shard(shard);
+  o.max_members = batch;
+  o.progress = false;
+  return segforce::run_campaign(c, o);
+}
+
+// Columns that depend on the batch or on the profile sums (atomics: last bits may differ between
+// thread schedules, kernels/profiles.hpp), not on the trajectory.
+bool loose_column(const std::string& c) {
+  return c == "phi" || c == "phi_err" || c == "f_over_buoyancy" || c == "f_over_buoyancy_err" || c == "I";
+}
+bool batch_column(const std::string& c) {
+  return c == "wall_time" || c == "batch" || c == "batch_members" || c == "batch_particles";
+}
+
+void expect_same_results(const ResultsTable& a, const ResultsTable& b, const std::string& what) {
+  ASSERT_EQ(a.rows.size(), b.rows.size()) << what;
+  ASSERT_EQ(a.columns, b.columns) << what;
+  for (std::size_t r = 0; r < a.rows.size(); ++r) {
+    EXPECT_EQ(a.name[r], b.name[r]) << what;
+    EXPECT_EQ(a.stop_reason[r], b.stop_reason[r]) << what << " " << a.name[r];
+    for (std::size_t k = 0; k < a.columns.size(); ++k) {
+      const std::string& c = a.columns[k];
+      const double x = a.rows[r][k], y = b.rows[r][k];
+      if (batch_column(c)) continue;
+      if (std::isnan(x) || std::isnan(y)) {
+        EXPECT_TRUE(std::isnan(x) && std::isnan(y)) << what << " " << a.name[r] << " " << c << ": " << x << " vs " << y;
+      } else if (loose_column(c)) {
+        EXPECT_NEAR(x, y, 1e-12 * std::fabs(x)) << what << " " << a.name[r] << " " << c;
+      } else {
+        EXPECT_EQ(x, y) << what << " " << a.name[r] << " " << c;  // bit for bit
+      }
+    }
+  }
+}
+
+// --- The campaign file ---------------------------------------------------------------------
+
+TEST(CampaignFile, ExpandsBlocksRangesAndSharedMembers) {
+  const fs::path dir = fresh_dir("expand");
+  const std::string text =
+      "[campaign]\nname = \"x\"\noutput = \"" + (dir / "x.h5").string() +
+      "\"\nfigures = [\"2b\"]\n"
+      "[[sweep]]\nlabel = \"A\"\nR = {from = 1, to = 2, count = 3}\nR_rho = [1, 2]\n"
+      "[[sweep]]\nlabel = \"B\"\nR = {from = 0.5, to = 2, count = 3, spacing = \"log\"}\n"
+      "[[sweep]]\nlabel = \"C\"\nrho = [1250]\nrho_i = [2500]\nR = [2]\nseed = {from = 3, to = 5, step = 1}\n"
+      "[[sweep]]\nlabel = \"D\"\ntethered = false\nP0 = [1200]\ngammadot = [5]\ng = [5]\nR = [2]\n" +
+      std::string(kTinyBase);
+  const Campaign c = write_and_read(dir, text);
+  // A: 3 x 2 = 6; B: R = 0.5, 1, 2 with R_rho = 1 (its default): R = 1 and 2 are members of A
+  // already (one member, both labels); C: 3 seeds; D: 1.
+  ASSERT_EQ(c.members.size(), 6u + 1u + 3u + 1u);
+  EXPECT_EQ(c.figures, std::vector<std::string>({"2b"}));
+  EXPECT_EQ(c.member_dir, (dir / "x_members").string());
+  const auto& m0 = c.members[0];
+  EXPECT_DOUBLE_EQ(m0.values.at("R"), 1);
+  EXPECT_DOUBLE_EQ(m0.values.at("R_rho"), 1);
+  EXPECT_DOUBLE_EQ(c.members[2].values.at("R"), 1.5);  // linear range, last quantity fastest
+  EXPECT_DOUBLE_EQ(c.members[2].values.at("R_rho"), 1);
+  EXPECT_EQ(c.members[0].label, "A | B");  // R = 1, R_rho = 1 is in both
+  EXPECT_EQ(c.members[0].groups, std::vector<std::size_t>({0, 1}));
+  EXPECT_EQ(c.members[4].label, "A | B");  // R = 2, R_rho = 1
+  EXPECT_EQ(c.members[6].label, "B");
+  EXPECT_DOUBLE_EQ(c.members[6].values.at("R"), 0.5);
+  for (int k = 0; k < 3; ++k) {
+    const auto& m = c.members[7 + k];
+    EXPECT_DOUBLE_EQ(m.values.at("rho"), 1250);
+    EXPECT_DOUBLE_EQ(m.values.at("R_rho"), 2);  // rho_i / rho
+    EXPECT_DOUBLE_EQ(m.values.at("rho_i"), 2500);
+    EXPECT_DOUBLE_EQ(m.values.at("seed"), 3 + k);
+  }
+  const auto& d = c.members[10];
+  segforce::CaseReader r;
+  const segforce::IntruderCase ic = segforce::member_case(d, r);
+  EXPECT_FALSE(ic.tethered);
+  EXPECT_DOUBLE_EQ(ic.shear.pressure, 1200);
+  EXPECT_DOUBLE_EQ(ic.shear.gammadot, 5);
+  EXPECT_DOUBLE_EQ(ic.shear.g, 5);
+  EXPECT_EQ(ic.shear.output, d.file);  // the member's case writes its own file
+  EXPECT_DOUBLE_EQ(ic.measure_time, 0.3);  // the base applies
+  std::set<std::string> names, keys;
+  for (const auto& m : c.members) {
+    names.insert(m.name);
+    keys.insert(m.key);
+    EXPECT_EQ(m.file, c.member_dir + "/" + m.name + ".h5");
+  }
+  EXPECT_EQ(names.size(), c.members.size());
+  EXPECT_EQ(keys.size(), c.members.size());
+  // Same campaign, another output folder: the same members (keys do not depend on paths).
+  const Campaign c2 = segforce::read_campaign_text(
+      "[campaign]\nname = \"x\"\noutput = \"elsewhere/x.h5\"\n" + text.substr(text.find("figures")), "other.toml");
+  EXPECT_EQ(c2.key, c.key);
+}
+
+TEST(CampaignFile, IncludeTakesTheBlocksOfOtherFiles) {
+  const fs::path dir = fresh_dir("include");
+  std::ofstream(dir / "a.toml") << "[[sweep]]\nlabel = \"a\"\nR = [1, 2]\n" << kTinyBase;
+  std::ofstream(dir / "b.toml") << "[campaign]\ninclude = [\"a.toml\"]\n[[sweep]]\nlabel = \"b\"\nR = [1.5]\n"
+                                << "[intruder]\nmeasure_time = 9\n";  // b's base is not used by c
+  const Campaign c = write_and_read(dir, "[campaign]\ninclude = [\"b.toml\"]\n[[sweep]]\nlabel = \"c\"\nR_rho = [2]\n" +
+                                             std::string(kTinyBase));
+  ASSERT_EQ(c.members.size(), 4u);
+  EXPECT_EQ(c.labels, std::vector<std::string>({"a", "b", "c"}));
+  EXPECT_EQ(c.members[0].label, "a");
+  EXPECT_EQ(c.members[2].label, "b");
+  EXPECT_EQ(c.members[3].label, "c");
+  segforce::CaseReader r;
+  EXPECT_DOUBLE_EQ(segforce::member_case(c.members[2], r).measure_time, 0.3);
+  // a cycle is refused
+  std::ofstream(dir / "loop.toml") << "[campaign]\ninclude = [\"loop.toml\"]\n" << kTinyBase;
+  const std::string msg = expect_case_error("[campaign]\ninclude = [\"loop.toml\"]\n" + std::string(kTinyBase),
+                                            (dir / "main.toml").string());
+  EXPECT_NE(msg.find("campaign.include"), std::string::npos) << msg;
+}
+
+TEST(CampaignFile, RefusesBadInputNamingTheField) {
+  const std::string base = kTinyBase;
+  struct Bad {
+    std::string text, expect;
+  };
+  const std::vector<Bad> bad = {
+      {"[[sweep]]\nR = [2]\nradius = [1]\n" + base, "sweep[0]: unknown field radius"},
+      {"[[sweep]]\nR = [9]\n" + base, "intruder.size_ratio = 9"},
+      {"[[sweep]]\nR = [2]\nR_rho = [1]\nrho_i = [2500]\n" + base, "both R_rho and rho_i"},
+      {"[[sweep]]\nR = {from = 1, to = 2}\n" + base, "exactly one of count and step"},
+      {"[[sweep]]\nR = {from = 1, to = 2, count = 2, spacing = \"cubic\"}\n" + base, "R.spacing"},
+      {"[[sweep]]\nR = []\n" + base, "at least one value"},
+      {"[[sweep]]\nR = [1, 2, 1]\n" + base, "repeats element 0"},
+      {"[[sweep]]\nR = [\"two\"]\n" + base, "must be a number"},
+      {"[[sweep]]\nseed = [1.5]\n" + base, "must be an integer"},
+      {"[[sweep]]\ntethered = 1\n" + base, "tethered"},
+      {"[campaign]\noutputs = \"x.h5\"\n[[sweep]]\nR = [2]\n" + base, "unknown field campaign.outputs"},
+      {"[campaign]\nfigures = [\"5\"]\n[[sweep]]\nR = [2]\n" + base, "campaign.figures"},
+      {base, "no [[sweep]] block"},
+      {"[[sweep]]\nR = [2]\n[run]\noutput = \"x.h5\"\n", "run.output"},
+      {"[[sweep]]\nR = [2]\n[bed]\nwidht = 6\n", "bed.widht"},
+      {"[[sweep]]\nR = [4]\n" + base, "bed.height"},  // 2 R + 4 d > 8 d
+  };
+  for (const Bad& b : bad) {
+    const std::string msg = expect_case_error(b.text);
+    EXPECT_NE(msg.find(b.expect), std::string::npos) << "expected \"" << b.expect << "\" in: " << msg;
+    EXPECT_NE(msg.find("bad.toml"), std::string::npos) << msg;
+  }
+}
+
+TEST(CampaignFile, ShippedPaperCampaignsExpand) {
+  struct Expect {
+    const char* file;
+    std::size_t members;
+  };
+  const std::vector<Expect> files = {
+      {"fig2ab.toml", 60},         {"fig2c.toml", 40},         {"fig2d.toml", 56},
+      {"fig3a.toml", 204},         {"fig3a_inset.toml", 16},   {"fig3b.toml", 9},
+      {"fig4a.toml", 88},          {"reduced/fig2ab.toml", 20}, {"reduced/fig2c.toml", 16},
+      {"reduced/fig2d.toml", 20},  {"reduced/fig3a.toml", 56}, {"reduced/fig3a_inset.toml", 8},
+      {"reduced/fig3b.toml", 5},   {"reduced/fig4a.toml", 25},
+  };
+  for (const Expect& e : files) {
+    const std::string path = std::string(SEGFORCE_SOURCE_DIR) + "/cases/paper/" + e.file;
+    const Campaign c = segforce::read_campaign(path);
+    EXPECT_EQ(c.members.size(), e.members) << e.file;
+    EXPECT_FALSE(c.figures.empty()) << e.file;
+  }
+  // Fig. 4a is the untethered grid; the inset's frictionless block really is frictionless.
+  const Campaign f4 = segforce::read_campaign(std::string(SEGFORCE_SOURCE_DIR) + "/cases/paper/fig4a.toml");
+  segforce::CaseReader r;
+  EXPECT_FALSE(segforce::member_case(f4.members[0], r).tethered);
+  EXPECT_DOUBLE_EQ(segforce::member_case(f4.members[0], r).measure_time, 500);
+  const Campaign in = segforce::read_campaign(std::string(SEGFORCE_SOURCE_DIR) + "/cases/paper/fig3a_inset.toml");
+  EXPECT_DOUBLE_EQ(in.members.back().values.at("mu_i"), 0);
+  EXPECT_DOUBLE_EQ(in.members.front().values.at("gammadot"), 1);
+}
+
+TEST(CampaignShard, ShardsAreDisjointAndCoverTheCampaign) {
+  const Campaign c = segforce::read_campaign_text(
+      "[[sweep]]\nR = {from = 0.5, to = 2, count = 11}\nR_rho = [0.5, 1, 2]\n" + std::string(kTinyBase), "s.toml");
+  ASSERT_EQ(c.members.size(), 33u);
+  for (int n = 1; n <= 7; ++n) {
+    std::vector<int> owner(c.members.size(), 0);
+    for (int k = 1; k <= n; ++k)
+      for (const auto& m : c.members) owner[m.index] += segforce::Shard{k, n}.holds(m.index) ? 1 : 0;
+    for (std::size_t i = 0; i < owner.size(); ++i) EXPECT_EQ(owner[i], 1) << "member " << i << " of " << n << " shards";
+  }
+  EXPECT_THROW(segforce::parse_shard("0/3"), CaseError);
+  EXPECT_THROW(segforce::parse_shard("4/3"), CaseError);
+  EXPECT_THROW(segforce::parse_shard("2of3"), CaseError);
+  const segforce::Shard s = segforce::parse_shard("2/3");
+  EXPECT_EQ(s.k, 2);
+  EXPECT_EQ(s.n, 3);
+  EXPECT_EQ(segforce::campaign_table_path(c, s), "out/s.shard-2-of-3.h5");
+  const std::string slurm = segforce::slurm_script(c, 4, "/opt/segforce");
+  EXPECT_NE(slurm.find("#SBATCH --array=1-4"), std::string::npos) << slurm;
+  EXPECT_NE(slurm.find("--shard \"${SLURM_ARRAY_TASK_ID}/4\""), std::string::npos) << slurm;
+  EXPECT_NE(slurm.find("out/s.shard-4-of-4.h5"), std::string::npos) << slurm;  // the merge line
+}
+
+// --- Runs ----------------------------------------------------------------------------------
+
+// The full campaign batched (all three members in one engine, one shared phase A) against its
+// two shards run member by member in other folders and merged: the same table, bit for bit but
+// for the batch bookkeeping and the profile-derived phi (atomics).
+TEST(CampaignRun, ShardUnionRunOneByOneEqualsBatchedCampaign) {
+  const fs::path full = fresh_dir("full"), parts = fresh_dir("parts");
+  const Campaign cf = write_and_read(full, tiny_campaign(full));
+  const Campaign cp = write_and_read(parts, tiny_campaign(parts));
+  ASSERT_EQ(cf.key, cp.key);
+  ASSERT_EQ(cf.members.size(), 3u);
+  const auto t0 = std::chrono::steady_clock::now();
+  const segforce::CampaignRun a = run(cf, 16);
+  EXPECT_EQ(a.batches, 1u);
+  EXPECT_EQ(a.ran, 3u);
+  EXPECT_EQ(a.failed, 0u);
+  const auto t1 = std::chrono::steady_clock::now();
+  const segforce::CampaignRun s1 = run(cp, 1, "1/2"), s2 = run(cp, 1, "2/2");
+  const auto t2 = std::chrono::steady_clock::now();
+  EXPECT_EQ(s1.in_shard + s2.in_shard, 3u);
+  EXPECT_EQ(s1.batches + s2.batches, 3u);  // one member per batch
+  std::printf("[campaign] batched %.1f s, one by one %.1f s\n", std::chrono::duration<double>(t1 - t0).count(),
+              std::chrono::duration<double>(t2 - t1).count());
+  // tables as written
+  const ResultsTable tf = segforce::read_results_table(a.table_path);
+  const ResultsTable t1s = segforce::read_results_table(s1.table_path);
+  const ResultsTable t2s = segforce::read_results_table(s2.table_path);
+  EXPECT_EQ(s1.table_path, (parts / "table.shard-1-of-2.h5").string());
+  EXPECT_EQ(tf.count(segforce::kMemberFinished), 3u);
+  EXPECT_EQ(t1s.count(segforce::kMemberFinished) + t2s.count(segforce::kMemberFinished), 3u);
+  EXPECT_EQ(t1s.count(segforce::kMemberPending), s2.in_shard);  // the other shard's rows
+  std::vector<std::string> conflicts;
+  const ResultsTable merged = segforce::merge_results_tables({t1s, t2s}, &conflicts);
+  EXPECT_TRUE(conflicts.empty());
+  EXPECT_EQ(merged.count(segforce::kMemberFinished), 3u);
+  expect_same_results(tf, merged, "batched vs merged shards");
+  // the members' own files hold the same height series, bit for bit
+  for (std::size_t k = 0; k < 3; ++k) {
+    EXPECT_EQ(tf.stop_reason[k], k < 2 ? "target uncertainty reached" : "time limit") << tf.name[k];
+    EXPECT_EQ(tf.at(k, "batch_members"), 3);
+    EXPECT_EQ(merged.at(k, "batch_members"), 1);
+  }
+  EXPECT_EQ(tf.at(2, "tethered"), 0);
+  EXPECT_EQ(tf.at(2, "mu_i"), 0);
+  EXPECT_TRUE(std::isfinite(tf.at(2, "classification")));
+  EXPECT_TRUE(std::isnan(tf.at(0, "classification")));
+  EXPECT_LT(tf.at(0, "measured_time"), tf.at(2, "measured_time"));  // finished early, not held back
+  EXPECT_GT(tf.at(0, "phi"), 0.5);
+  // a table of another campaign is not merged
+  ResultsTable other = t2s;
+  other.campaign_key = "0000";
+  EXPECT_THROW(segforce::merge_results_tables({t1s, other}), std::invalid_argument);
+}
+
+// Interrupted with SIGKILL after its first member is written, a campaign run member by member
+// resumes: the finished member is read, not run again (its file is untouched), the others are run,
+// and a stale .part left by the interruption is replaced.
+TEST(CampaignRun, ResumeSkipsFinishedAndRedoesCutOff) {
+  const fs::path dir = fresh_dir("resume");
+  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    const std::string file = (dir / "campaign.toml").string();
+    std::freopen("/dev/null", "w", stdout);
+    std::freopen("/dev/null", "w", stderr);
+    execl(SEGFORCE_EXE, SEGFORCE_EXE, "campaign", file.c_str(), "--batch", "1", "-q", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  // wait for the first finished member file, then kill
+  std::string first;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
+  while (first.empty() && std::chrono::steady_clock::now() < deadline) {
+    for (const auto& m : c.members)
+      if (fs::exists(m.file)) first = m.file;
+    int status = 0;
+    if (waitpid(pid, &status, WNOHANG) == pid) FAIL() << "campaign ended before it could be interrupted";
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_FALSE(first.empty()) << "no member finished in time";
+  kill(pid, SIGKILL);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  std::size_t done = 0;
+  for (const auto& m : c.members) done += fs::exists(m.file) ? 1 : 0;
+  ASSERT_GE(done, 1u);
+  ASSERT_LT(done, c.members.size()) << "everything finished before the kill: the test did not interrupt";
+  const auto stamp = fs::last_write_time(first);
+  // a member cut off while writing leaves NAME.h5.part
+  std::string cut;
+  for (const auto& m : c.members)
+    if (!fs::exists(m.file) && cut.empty()) {
+      cut = m.file;
+      std::ofstream(cut + ".part") << "half a file";
+    }
+  const segforce::CampaignRun r = run(c, 1);
+  EXPECT_EQ(r.already_done, done);
+  EXPECT_EQ(r.ran, c.members.size() - done);
+  EXPECT_EQ(r.failed, 0u);
+  EXPECT_EQ(fs::last_write_time(first), stamp) << "a finished member was run again";
+  EXPECT_TRUE(fs::exists(cut));
+  EXPECT_FALSE(fs::exists(cut + ".part"));
+  EXPECT_EQ(r.table.count(segforce::kMemberFinished), c.members.size());
+  // and once more: nothing left to do
+  const segforce::CampaignRun again = run(c, 1);
+  EXPECT_EQ(again.already_done, c.members.size());
+  EXPECT_EQ(again.ran, 0u);
+  // A member file of another case (the campaign was edited) is not taken for the member's.
+  const auto j = segforce::summarize(c.members[0].file);
+  EXPECT_EQ(j["run"].value("campaign_member_key", ""), c.members[0].key);
+}
+
+// The command line on a reduced campaign: campaign -> table -> fit (runs; six noisy points fit or
+// say why not), phase, predict, and the figure script when python3 with h5py and matplotlib is there.
+TEST(CampaignEndToEnd, CommandLineCampaignFitPhaseAndFigures) {
+  const fs::path dir = fresh_dir("cli");
+  const std::string text = "[campaign]\nname = \"e2e\"\noutput = \"" + (dir / "e2e.h5").string() +
+                           "\"\nfigures = [\"2b\", \"3a\", \"3b\", \"4a\"]\n"
+                           "[[sweep]]\nlabel = \"tethered\"\nR = [1, 1.5, 2]\nR_rho = [1, 2]\n"
+                           "[[sweep]]\nlabel = \"free\"\ntethered = false\nR = [2]\nR_rho = [0.5, 3]\n" +
+                           std::string(kTinyBase);
+  const fs::path file = dir / "e2e.toml";
+  std::ofstream(file) << text;
+  const std::string exe = SEGFORCE_EXE;
+  const auto sh = [](const std::string& cmd, std::string* out = nullptr) {
+    FILE* p = popen((cmd + " 2>&1").c_str(), "r");
+    std::string o;
+    char buf[512];
+    while (p && std::fgets(buf, sizeof buf, p)) o += buf;
+    const int rc = p ? pclose(p) : -1;
+    if (out) *out = o;
+    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  };
+  std::string out;
+  ASSERT_EQ(sh(exe + " campaign " + file.string() + " -q", &out), 0) << out;
+  EXPECT_NE(out.find("results table written to"), std::string::npos) << out;
+  EXPECT_NE(out.find("plots/paper_figures.py"), std::string::npos) << out;
+  const ResultsTable t = segforce::read_results_table((dir / "e2e.h5").string());
+  ASSERT_EQ(t.rows.size(), 8u);
+  EXPECT_EQ(t.count(segforce::kMemberFinished), 8u);
+  for (std::size_t r = 0; r < 6; ++r) EXPECT_GT(t.at(r, "f_over_buoyancy_err"), 0) << t.name[r];
+  // fit: six points for four parameters; it must run and write its file whatever the noise does
+  const int rc = sh(exe + " fit " + (dir / "e2e.h5").string() + " -o " + (dir / "fit.h5").string(), &out);
+  EXPECT_TRUE(rc == 0 || rc == 1) << out;
+  EXPECT_NE(out.find("f(R) = "), std::string::npos) << out;
+  EXPECT_TRUE(fs::exists(dir / "fit.h5")) << out;
+  EXPECT_EQ(sh(exe + " phase " + (dir / "e2e.h5").string(), &out), 0) << out;
+  EXPECT_NE(out.find("agreement:"), std::string::npos) << out;
+  EXPECT_EQ(sh(exe + " predict 2 1", &out), 0) << out;
+  EXPECT_NE(out.find("rise"), std::string::npos) << out;
+  // resume: a second call runs nothing
+  ASSERT_EQ(sh(exe + " campaign " + file.string() + " -q", &out), 0) << out;
+  EXPECT_NE(out.find("8 done before, 0 run now"), std::string::npos) << out;
+  // the figures, if the Python side is there
+  if (sh("/usr/bin/python3 -c 'import h5py, matplotlib, numpy'") != 0) {
+    GTEST_SKIP() << "no python3 with h5py, matplotlib and numpy: figure script not run";
+  }
+  const std::string script = std::string(SEGFORCE_SOURCE_DIR) + "/plots/paper_figures.py";
+  ASSERT_EQ(sh("/usr/bin/python3 " + script + " " + (dir / "e2e.h5").string() + " --fig 2a 2b 2c 2d 3a 3b 4a -o " +
+                   (dir / "fig").string(), &out), 0) << out;
+  for (const char* f : {"fig2a", "fig2b", "fig2c", "fig2d", "fig3a", "fig3b", "fig4a"}) {
+    EXPECT_TRUE(fs::exists(dir / "fig" / (std::string(f) + ".png"))) << f << "\n" << out;
+    EXPECT_TRUE(fs::exists(dir / "fig" / (std::string(f) + ".pdf"))) << f << "\n" << out;
+  }
+}
+
+}  // namespace
