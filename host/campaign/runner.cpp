@@ -260,11 +260,17 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
     Progress progress(t_end, particles, o.progress);
     long batch_particles = 0;
     try {
+      const auto ta = std::chrono::steady_clock::now();
       const std::vector<ShearedBed> beds = shear_beds(bed_cases, progress);
       long bed_spheres = 0;
       for (const ShearedBed& b : beds) bed_spheres += static_cast<long>(b.cell.spec.particles.size());
-      run.particle_steps += static_cast<long long>(bed_spheres) *
-                            std::lround((bed_cases[0].settle_time + bed_cases[0].shear_time) / bed_cases[0].dt);
+      const long steps_a = std::lround((bed_cases[0].settle_time + bed_cases[0].shear_time) / bed_cases[0].dt);
+      const double wall_a = std::chrono::duration<double>(std::chrono::steady_clock::now() - ta).count();
+      run.particle_steps += static_cast<long long>(bed_spheres) * steps_a;
+      std::fprintf(o.log, "  phase A (beds, no intruder): %zu systems, %ld spheres, %ld steps, %.1f s, %.3g particle-steps/s\n",
+                   beds.size(), bed_spheres, steps_a, wall_a, wall_a > 0 ? bed_spheres * double(steps_a) / wall_a : 0.0);
+      std::fflush(o.log);
+      const auto tb = std::chrono::steady_clock::now();
       std::vector<const IntruderCase*> cp;
       std::vector<const ShearedBed*> bp;
       for (std::size_t k = 0; k < ms.size(); ++k) {
@@ -305,8 +311,13 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
       };
       const std::vector<IntruderResult> results = measure_intruders(cp, bp, progress, done);
       (void)results;
-      run.particle_steps += static_cast<long long>(batch_particles) * std::lround(longest / cases[ms.front()].shear.dt);
+      const long steps_b = std::lround(longest / cases[ms.front()].shear.dt);
+      const double wall_b = std::chrono::duration<double>(std::chrono::steady_clock::now() - tb).count();
+      run.particle_steps += static_cast<long long>(batch_particles) * steps_b;
       progress.finish();
+      std::fprintf(o.log, "  phase B (intruders): %zu systems, %ld spheres, %ld steps, %.1f s, %.3g particle-steps/s\n",
+                   ms.size(), batch_particles, steps_b, wall_b, wall_b > 0 ? batch_particles * double(steps_b) / wall_b : 0.0);
+      std::fflush(o.log);
     } catch (const IoError&) {
       throw;  // an unwritable folder or full disk stops the campaign
     } catch (const std::exception& e) {
