@@ -24,6 +24,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 PAPER = {"c1": 1.43, "c2": 3.55, "R1": 0.92, "R2": 2.94, "phi": 0.55}
@@ -104,6 +105,22 @@ def save(fig, outdir, name):
     print(f"wrote {os.path.join(outdir, name)}.png and .pdf")
 
 
+def log_R(ax, ticks=(0.5, 1, 2, 4, 8)):
+    """Log axis in R with plain tick labels."""
+    ax.set_xscale("log")
+    ax.set_xticks(ticks)
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.set_xlabel("$R = d_i / d$")
+
+
+def tethered_at_reference(d):
+    """Tethered members, their reference flow (None without members) and those at it."""
+    t = select(d, d["tethered"] == 1)
+    flow = reference_flow(t)
+    return t, flow, (select(t, at_flow(t, flow)) if flow is not None else t)
+
+
 def empty(ax, what):
     ax.text(0.5, 0.5, f"no finished members for {what}", ha="center", va="center", transform=ax.transAxes)
 
@@ -129,13 +146,12 @@ def by_value(ax, d, key, ycol, fmt_label, x="R", errors=True):
 
 
 def fig2a(d, outdir, fit):
-    t = select(d, d["tethered"] == 1)
-    fig, ax = plt.subplots(figsize=(5.2, 4.2), constrained_layout=True)
-    flow = reference_flow(t)
+    t, flow, ref = tethered_at_reference(d)
+    fig, (ax, ins) = plt.subplots(1, 2, figsize=(9.0, 4.0), constrained_layout=True,
+                                  gridspec_kw={"width_ratios": [3, 2]})
     if flow is None:
         empty(ax, "Fig. 2a")
         return save(fig, outdir, "fig2a")
-    ref = select(t, at_flow(t, flow))
     one = select(ref, ref["R_rho"] == 1)
     if len(one["R"]) == 0:
         one = ref
@@ -144,36 +160,33 @@ def fig2a(d, outdir, fit):
                 label="$F$ (tethered intruder)")
     R = np.logspace(np.log10(0.4), np.log10(10), 100)
     d0 = np.nanmedian(one["d"])
-    ax.plot(R, flow[0] * np.pi / 6 * (R * d0) ** 3 * flow[3], "k--", lw=1, label="$m_i g$ ($\\rho_i = \\rho$)")
-    ax.set_xscale("log")
+    weight = flow[0] * np.pi / 6 * (R * d0) ** 3 * flow[3]
+    ax.plot(R, weight, "k--", lw=1, label="$m_i g$ ($\\rho_i = \\rho$)")
+    log_R(ax)
     ax.set_yscale("log")
-    ax.set_xlabel("$R = d_i / d$")
     ax.set_ylabel("force (N)")
     ax.set_title("Fig. 2a: " + flow_text(flow), fontsize=7)
     ax.legend(fontsize=7, loc="upper left")
-    ins = ax.inset_axes([0.58, 0.1, 0.38, 0.38])
     vals, colors = by_value(ins, ref, "R_rho", "force", lambda v: f"$R_\\rho$ = {v:g}")
     for k, v in enumerate(vals):
-        ins.plot(R, v * flow[0] * np.pi / 6 * (R * d0) ** 3 * flow[3], "--", color=colors[k], lw=0.6)
-    ins.set_xscale("log")
+        ins.plot(R, v * weight, "--", color=colors[k], lw=0.6)
+    log_R(ins)
     ins.set_yscale("log")
-    ins.tick_params(labelsize=5)
-    ins.set_title("$F$ for all $R_\\rho$ (dashed: $m_i g$)", fontsize=6)
+    ins.set_ylabel("force (N)")
+    ins.set_title("inset: $F$ for $0.5 \\leq R_\\rho \\leq 3$ (dashed: their $m_i g$)", fontsize=7)
+    ins.legend(fontsize=6, loc="upper left")
     save(fig, outdir, "fig2a")
 
 
 def fig2b(d, outdir, fit):
-    t = select(d, d["tethered"] == 1)
+    t, flow, ref = tethered_at_reference(d)
     fig, ax = plt.subplots(figsize=(5.2, 4.2), constrained_layout=True)
-    flow = reference_flow(t)
     if flow is None:
         empty(ax, "Fig. 2b")
         return save(fig, outdir, "fig2b")
-    ref = select(t, at_flow(t, flow))
     by_value(ax, ref, "R_rho", "f_over_mg", lambda v: f"$R_\\rho$ = {v:g}")
-    ax.set_xscale("log")
+    log_R(ax)
     shade_sink(ax)
-    ax.set_xlabel("$R = d_i / d$")
     ax.set_ylabel("$F / m_i g$")
     ax.set_title("Fig. 2b: " + flow_text(flow) + "\nshaded: $F < m_i g$ (sinks)", fontsize=7)
     ax.legend(fontsize=7)
@@ -198,9 +211,8 @@ def fig2c(d, outdir, fit):
         ax.errorbar(t["R"][s][order], t["f_over_mg"][s][order], yerr=t["f_over_mg_err"][s][order],
                     fmt=MARKERS[combos.index((rho, rho_i)) % len(MARKERS)] + "-", color=colors[k], ms=5, lw=0.7,
                     capsize=2, label=f"$R_\\rho$ = {rho_i / rho:g} ($\\rho$ = {rho:g}, $\\rho_i$ = {rho_i:g})")
-    ax.set_xscale("log")
+    log_R(ax)
     shade_sink(ax)
-    ax.set_xlabel("$R = d_i / d$")
     ax.set_ylabel("$F / m_i g$")
     ax.set_title("Fig. 2c: varying $\\rho$ and $\\rho_i$ (colour: $R_\\rho$)", fontsize=8)
     ax.legend(fontsize=5.5)
@@ -209,7 +221,8 @@ def fig2c(d, outdir, fit):
 
 def fig2d(d, outdir, fit):
     t = select(d, (d["tethered"] == 1) & (d["mu_i"] == d["mu"]) & (d["R_rho"] == 1))
-    fig, ax = plt.subplots(figsize=(5.2, 4.2), constrained_layout=True)
+    fig, (ax, ins) = plt.subplots(1, 2, figsize=(9.0, 4.0), constrained_layout=True,
+                                  gridspec_kw={"width_ratios": [3, 2]})
     if len(t["R"]) == 0:
         empty(ax, "Fig. 2d")
         return save(fig, outdir, "fig2d")
@@ -221,22 +234,21 @@ def fig2d(d, outdir, fit):
         ax.errorbar(t["R"][s][order], t["f_over_mg"][s][order], yerr=t["f_over_mg_err"][s][order],
                     fmt=MARKERS[k % len(MARKERS)] + "-", color=colors[k], ms=4, lw=0.7, capsize=2,
                     label=f"$P_0$ = {P:g}, $\\dot\\gamma$ = {G:g}, g = {g:g}")
-    ax.set_xscale("log")
+    log_R(ax)
     shade_sink(ax)
-    ax.set_xlabel("$R = d_i / d$")
     ax.set_ylabel("$F / m_i g$")
     ax.set_title("Fig. 2d: varying $P_0$ (Pa), $\\dot\\gamma$ (1/s), g (m/s$^2$); $R_\\rho$ = 1", fontsize=8)
-    ax.legend(fontsize=5.5, loc="upper left")
+    ax.legend(fontsize=5.5, loc="lower center", ncol=2)
     s = (t["R"] >= 1.4) & (t["R"] <= 1.6)
-    ins = ax.inset_axes([0.62, 0.62, 0.35, 0.33])
     if s.any():
-        ins.errorbar(t["I"][s], t["f_over_mg"][s], yerr=t["f_over_mg_err"][s], fmt="o", ms=3, capsize=1.5)
+        ins.errorbar(t["I"][s], t["f_over_mg"][s], yerr=t["f_over_mg_err"][s], fmt="o", ms=4, capsize=2)
         ins.set_xscale("log")
+    else:
+        empty(ins, "1.4 <= R <= 1.6")
     ins.axhline(1, color="0.4", lw=0.6)
-    ins.set_xlabel("$I$", fontsize=6)
-    ins.set_ylabel("$F/m_ig$", fontsize=6)
-    ins.set_title("1.4 <= R <= 1.6", fontsize=6)
-    ins.tick_params(labelsize=5)
+    ins.set_xlabel("$I$ (at the intruder's height)")
+    ins.set_ylabel("$F / m_i g$")
+    ins.set_title("inset: $1.4 \\leq R \\leq 1.6$", fontsize=8)
     save(fig, outdir, "fig2d")
 
 
@@ -245,8 +257,9 @@ def fig3a(d, outdir, fit):
     frictionless = t["mu_i"] != t["mu"]
     quasistatic = (t["I"] < 0.01) & ~frictionless
     main = ~frictionless & ~quasistatic
-    fig, ax = plt.subplots(figsize=(5.4, 4.4), constrained_layout=True)
-    R = np.logspace(np.log10(0.3), np.log10(12), 200)
+    fig, (ax, ins) = plt.subplots(1, 2, figsize=(9.6, 4.2), constrained_layout=True,
+                                  gridspec_kw={"width_ratios": [3, 2]}, sharey=True)
+    R = np.logspace(np.log10(0.42), np.log10(10), 200)
     m = select(t, main)
     if len(m["R"]):
         ax.errorbar(m["R"], m["f_over_buoyancy"], yerr=m["f_over_buoyancy_err"], fmt="o", ms=3.5, capsize=1.5,
@@ -264,25 +277,22 @@ def fig3a(d, outdir, fit):
     if fit["source"].startswith("fit"):
         ax.plot(R, f_of_R(R, PAPER), color="tab:red", lw=0.8, alpha=0.7, label="paper's $f(R)$")
     ax.axhline(1, color="0.6", lw=0.6)
-    ax.set_xscale("log")
-    ax.set_xlabel("$R = d_i / d$")
+    log_R(ax)
     ax.set_ylabel("$F / \\phi \\rho g V_i$")
     ax.set_title("Fig. 3a: all tethered members (varying $\\rho_i$, $\\rho$, $P_0$, $\\dot\\gamma$, g)", fontsize=8)
     ax.legend(fontsize=5.5, loc="upper right")
-    ins = ax.inset_axes([0.1, 0.08, 0.34, 0.3])
     for sel, fmt, lab in ((quasistatic, "s", "I < 0.01"), (frictionless, "^", "$\\mu_i$ = 0")):
         s = select(t, sel)
         if len(s["R"]):
-            ins.errorbar(s["R"], s["f_over_buoyancy"], yerr=s["f_over_buoyancy_err"], fmt=fmt, ms=3, capsize=1,
+            ins.errorbar(s["R"], s["f_over_buoyancy"], yerr=s["f_over_buoyancy_err"], fmt=fmt, ms=4, capsize=1.5,
                          label=lab)
     if fit.get("ok"):
         ins.plot(R, f_of_R(R, fit), "k-", lw=0.8)
     ins.axhline(1, color="0.6", lw=0.5)
-    ins.set_xscale("log")
-    ins.tick_params(labelsize=5)
-    ins.set_title("extreme cases", fontsize=6)
+    log_R(ins)
+    ins.set_title("inset: extreme cases (line: $f(R)$ as left)", fontsize=8)
     if quasistatic.any() or frictionless.any():
-        ins.legend(fontsize=5)
+        ins.legend(fontsize=7)
     save(fig, outdir, "fig3a")
 
 
@@ -300,8 +310,7 @@ def fig3b(d, outdir, fit):
         order = np.argsort(R)
         ax.errorbar(R[order], y[order], yerr=e[order], fmt=MARKERS[k % len(MARKERS)] + "-", color=colors[k], ms=5,
                     lw=0.8, capsize=2, label=f"$P_0$ = {P:g} Pa, $\\dot\\gamma$ = {G:g} 1/s")
-    ax.set_xscale("log")
-    ax.set_xlabel("$R = d_i / d$")
+    log_R(ax)
     ax.set_ylabel("$N_c / N_n$")
     ax.set_title("Fig. 3b: contacting / nearby neighbours (centres within $d + d_i/2$)", fontsize=8)
     ax.legend(fontsize=6)
@@ -328,13 +337,12 @@ def fig4a(d, outdir, fit):
             decided += int(s.sum())
     if len(t["R"]) == 0:
         empty(ax, "Fig. 4a")
-    ax.set_xscale("log")
-    ax.set_xlabel("$R = d_i / d$")
+    log_R(ax)
     ax.set_ylabel("$R_\\rho = \\rho_i / \\rho$")
-    ax.set_ylim(0, max(3.3, float(np.nanmax(t["R_rho"])) + 0.3) if len(t["R"]) else 3.3)
+    ax.set_ylim(0, (max(3.0, float(np.nanmax(t["R_rho"]))) if len(t["R"]) else 3.0) + 0.9)
     ax.set_title(f"Fig. 4a: {len(t['R'])} untethered members; {agree} of {decided} risers/sinkers on the predicted "
                  "side", fontsize=8)
-    ax.legend(fontsize=6, loc="upper right")
+    ax.legend(fontsize=6, loc="upper center", ncol=3)
     save(fig, outdir, "fig4a")
 
 
