@@ -65,7 +65,7 @@ double mean_of(const std::vector<double>& x) {
 // The tiny cell of the fast runs, with an [intruder] table.
 std::string tiny_case(const std::string& intruder, const std::string& output) {
   return "[run]\nsettle_time = 0.2\nshear_time = 0.3\nprogress = false\noutput = \"" + output +
-         "\"\n[bed]\nlength = 6\nwidth = 6\nheight = 10\nseed = 1\n[intruder]\n" + intruder;
+         "\"\n[bed]\nlength = 6\nwidth = 6\nheight = 10\nseed = 1\n[intruder]\nsettle_in_time = 0.1\n" + intruder;
 }
 
 struct IntruderRun {
@@ -199,7 +199,17 @@ TEST(IntruderJob, TetheredRunFinishesAndWritesResults) {
                           "f_over_mg", "f_over_mg_err", "f_over_buoyancy", "f_over_buoyancy_err", "phi", "phi_err",
                           "contact_ratio", "contact_ratio_err", "measured_time", "intruder_mass"})
     EXPECT_TRUE(res.contains(key)) << "results." << key << " missing";
-  EXPECT_FALSE(res.contains("classification"));  // untethered only
+  for (const char* key : {"classification", "mean_displacement"})  // untethered only
+    EXPECT_FALSE(res.contains(key)) << "results." << key << " written by a tethered run";
+  EXPECT_DOUBLE_EQ(res.value("settle_in_time", 0.0), r.settle_in_time);
+  // The settle-in (0.1 s here) runs before the first counted sample, a whole number of steps.
+  EXPECT_NEAR(r.settle_in_time, 0.1, run.c.shear.dt);
+  EXPECT_GE(r.removed_spheres, 1);
+  EXPECT_DOUBLE_EQ(res.value("removed_spheres", 0.0), static_cast<double>(r.removed_spheres));
+  // The lid height is recorded with every sample (the bed's drift against the fixed z0).
+  const std::vector<double> wall = read_dataset(out, "/intruder/wall_height");
+  ASSERT_EQ(static_cast<long>(wall.size()), r.samples);
+  EXPECT_NEAR(mean_of(wall), 2 * r.z0, 0.5 * d);
   EXPECT_EQ(res.value("mode", ""), "tethered");
   EXPECT_EQ(res.value("stop_reason", ""), "time limit");
   EXPECT_DOUBLE_EQ(res.value("f_over_mg", 0.0), r.f_over_mg);
@@ -292,6 +302,18 @@ TEST(IntruderCase, IntruderTooBigForTheHeightIsRefused) {
   EXPECT_FALSE(fs::exists(out + ".part"));
   CaseReader ok = CaseReader::from_string(text + "height = 12\n[intruder]\nsize_ratio = 4\n", "fits.toml");
   EXPECT_NO_THROW(segforce::read_intruder_case(ok));
+  // A bed set by its particle count: the message names bed.particles, the field the case set, not
+  // bed.height, which the case never mentions. 1550 spheres in 12 x 12 d make a bed ~10 d high (R = 4 needs 12 d).
+  std::string msg_n;
+  try {
+    CaseReader r = CaseReader::from_string(text + "particles = 1550\n[intruder]\nsize_ratio = 4\n", "count.toml");
+    segforce::read_intruder_case(r);
+  } catch (const CaseError& e) {
+    msg_n = e.what();
+  }
+  EXPECT_NE(msg_n.find("bed.particles"), std::string::npos) << msg_n;
+  EXPECT_EQ(msg_n.find("bed.height"), std::string::npos) << msg_n;
+  EXPECT_NE(msg_n.find("count.toml"), std::string::npos) << msg_n;
 }
 
 // 3. The untethered job on the tiny cell: the intruder is free, and its classification is the
@@ -310,6 +332,13 @@ TEST(IntruderJob, UntetheredClassificationFollowsMeanDisplacement) {
   EXPECT_EQ(j["status"], "finished");
   EXPECT_EQ(j["results"].value("mode", ""), "untethered");
   EXPECT_EQ(j["results"].value("classification", ""), r.classification);
+  // No force results without a spring: they would be k_sp (z - z0) + m g of a spring that is not there.
+  for (const char* key : {"z_eq", "z_eq_err", "z_eq_err_blocking", "force", "force_err", "f_over_mg", "f_over_mg_err",
+                          "f_over_buoyancy", "f_over_buoyancy_err"})
+    EXPECT_FALSE(j["results"].contains(key)) << "results." << key << " written by an untethered run";
+  EXPECT_FALSE(j["case"].contains("spring_constant"));
+  EXPECT_EQ(r.f_over_mg, 0);
+  EXPECT_EQ(r.force, 0);
   EXPECT_DOUBLE_EQ(j["results"].value("mean_displacement", 1e9), r.mean_displacement);
   EXPECT_EQ(r.stop_reason, "time limit");
   EXPECT_NEAR(r.measured_time, 0.5, run.c.shear.dt);

@@ -21,6 +21,7 @@ IntruderCase read_intruder_case(CaseReader& r) {
   c.tethered = r.boolean("intruder", "tethered", true);
   c.spring = r.number("intruder", "spring", 20, "m_i g / d", Range::open_closed(0, 1e6));
   c.measure_time = r.number("intruder", "measure_time", 10, "s", Range::open_closed(0, 1e6));
+  c.settle_in_time = r.number("intruder", "settle_in_time", 0.5, "s", Range::nonnegative());
   c.min_time = r.number("intruder", "min_time", 1, "s", Range::nonnegative());
   c.target_rel_error = r.number("intruder", "target_rel_error", 0.05, "", Range::nonnegative());
   c.sample_interval = r.number("intruder", "sample_interval", 0.001, "s", Range::open_closed(0, 10));
@@ -41,10 +42,17 @@ IntruderCase read_intruder_case(CaseReader& r) {
   s.bed.width = s.width_d * s.bed.d;
   c.length_d = s.length_d;
   c.width_d = s.width_d;
-  if (s.height_d < 2 * c.size_ratio + 4)
-    r.fail("bed.height", "= " + std::to_string(s.height_d) + " d cannot hold an intruder of " +
-                             std::to_string(c.size_ratio) + " d at mid height a diameter clear of both walls: allowed >= " +
-                             std::to_string(2 * c.size_ratio + 4) + " d");
+  if (s.height_d < 2 * c.size_ratio + 4) {
+    // Name the field the case set: the height, or the particle count that gave it.
+    const std::string need_h = std::to_string(2 * c.size_ratio + 4);
+    const std::string what = "cannot hold an intruder of " + std::to_string(c.size_ratio) +
+                             " d at mid height a diameter clear of both walls";
+    if (r.has("bed", "particles"))
+      r.fail("bed.particles", "= " + std::to_string(r.integer("bed", "particles", 0, 0, 100000000)) + " gives a bed " +
+                                  std::to_string(s.height_d) + " d high, which " + what + ": it must give >= " + need_h +
+                                  " d in this box");
+    r.fail("bed.height", "= " + std::to_string(s.height_d) + " d " + what + ": allowed >= " + need_h + " d");
+  }
   return c;
 }
 
@@ -104,7 +112,7 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   cfg.skin = sc.skin_d * d;
   IntruderResult res;
   res.mode = c.tethered ? "tethered" : "untethered";
-  Progress progress(sc.settle_time + sc.shear_time + c.measure_time, static_cast<long>(cell.spec.particles.size()),
+  Progress progress(sc.settle_time + sc.shear_time + c.settle_in_time + c.measure_time, static_cast<long>(cell.spec.particles.size()),
                     sc.progress);
 
   // --- Phase A: load and shear the bed without the intruder; measure its bulk phi. ---------
@@ -175,7 +183,10 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
       Vec3 dx = p.x - centre;
       dx.x -= sc.bed.length * std::nearbyint(dx.x / sc.bed.length);
       dx.y -= sc.bed.width * std::nearbyint(dx.y / sc.bed.width);
-      if (norm(dx) < r_i + p.radius) continue;
+      if (norm(dx) < r_i + p.radius) {
+        ++res.removed_spheres;
+        continue;
+      }
     }
     spec.particles.push_back(p);
   }
@@ -194,7 +205,9 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   Engine b(cfg, MaterialTable({sc.material, mat_i}), {spec});
   Controller ctl;
   ctl.add(0, std::make_unique<GravityTerm>(sc.g));
-  ctl.add(0, std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, true), z_wall, vz_wall));
+  auto servo_b = std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, true), z_wall, vz_wall);
+  const ServoWallTerm* servo = servo_b.get();
+  ctl.add(0, std::move(servo_b));
   if (sc.stabilise) ctl.add(0, std::make_unique<StabilisingTerm>(sc.gammadot, sc.tau_s, 0.0));
   const double m_i_g = res.intruder_mass * sc.g;
   const double k_sp = c.spring * m_i_g / d;
@@ -215,6 +228,20 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
     res.force = k_sp * (res.z_eq - res.z0) + m_i_g;
     res.force_err = k_sp * res.z_eq_err;
   };
+  // Settle-in: the intruder, its spring and the bed around it relax (the spring-mass transient,
+  // the collapse of the hole left by the removed spheres, the contact springs that the new
+  // engine starts from zero) before any sample counts.
+  const long settle_in_steps = std::lround(c.settle_in_time / sc.dt);
+  std::vector<double> wall_series;
+  for (long step = 0; step < settle_in_steps; ++step) {
+    ctl.update(b, sc.dt);
+    b.step();
+    if ((step + 1) % 1000 == 0) {
+      b.check(b.diagnostics());
+      progress.update(sc.settle_time + sc.shear_time + b.time(), b.step_count());
+    }
+  }
+  res.settle_in_time = b.time();
   const double t_start = b.time();
   long step = 0;
   for (; step < max_steps; ++step) {
@@ -225,6 +252,7 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
       particle_of_gid(b.state(), b.index_of_gid(), intruder_gid, xi, vi);
       t_series.push_back(b.time() - t_start);
       z_series.push_back(xi.z);
+      wall_series.push_back(servo->height());
       if (z_series.size() % 10 == 0) {
         const ShellCounts sh = shell_counts(b.state(), b.geometry(0), intruder_gid, xi, r_i, c.shell * d + r_i);
         if (sh.neighbours > 0) ratio_series.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
@@ -247,10 +275,10 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   res.measured_time = b.time() - t_start;
   res.samples = static_cast<long>(z_series.size());
   res.wall_s = progress.elapsed_s();
-  if (z_series.size() > 4) evaluate();
+  if (c.tethered && z_series.size() > 4) evaluate();
   res.f_over_mg = res.force / m_i_g;
   res.f_over_mg_err = res.force_err / m_i_g;
-  if (res.phi > 0) {
+  if (c.tethered && res.phi > 0) {
     res.f_over_buoyancy = res.force / (res.phi * buoyancy_scale);
     // relative errors of F and phi add in quadrature (independent measurements)
     const double rf = res.force != 0 ? res.force_err / std::fabs(res.force) : 0;
@@ -280,34 +308,38 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   out.attr("/case", "box_length", c.length_d, "d");
   out.attr("/case", "box_width", c.width_d, "d");
   out.attr("/case", "box_rule", "length and width at least 3 R d");
-  out.attr("/case", "spring_constant", k_sp, "N/m");
+  if (c.tethered) out.attr("/case", "spring_constant", k_sp, "N/m");
   out.dataset("/intruder/time", t_series, 1, "s");
   out.dataset("/intruder/z", z_series, 1, "m");
+  out.dataset("/intruder/wall_height", wall_series, 1, "m");
   out.dataset("/intruder/contact_ratio", ratio_series, 1, "");
   const std::string g = "/results";
   out.attr(g, "mode", res.mode);
   out.attr(g, "stop_reason", res.stop_reason);
   out.attr(g, "z0", res.z0, "m");
-  out.attr(g, "z_eq", res.z_eq, "m");
-  out.attr(g, "z_eq_err", res.z_eq_err, "m");
-  out.attr(g, "z_eq_err_blocking", res.z_eq_err_blocking, "m");
-  out.attr(g, "force", res.force, "N");
-  out.attr(g, "force_err", res.force_err, "N");
-  out.attr(g, "f_over_mg", res.f_over_mg);
-  out.attr(g, "f_over_mg_err", res.f_over_mg_err);
-  out.attr(g, "f_over_buoyancy", res.f_over_buoyancy);
-  out.attr(g, "f_over_buoyancy_err", res.f_over_buoyancy_err);
+  if (c.tethered) {
+    out.attr(g, "z_eq", res.z_eq, "m");
+    out.attr(g, "z_eq_err", res.z_eq_err, "m");
+    out.attr(g, "z_eq_err_blocking", res.z_eq_err_blocking, "m");
+    out.attr(g, "force", res.force, "N");
+    out.attr(g, "force_err", res.force_err, "N");
+    out.attr(g, "f_over_mg", res.f_over_mg);
+    out.attr(g, "f_over_mg_err", res.f_over_mg_err);
+    out.attr(g, "f_over_buoyancy", res.f_over_buoyancy);
+    out.attr(g, "f_over_buoyancy_err", res.f_over_buoyancy_err);
+  } else {
+    out.attr(g, "mean_displacement", res.mean_displacement, "m");
+    out.attr(g, "classification", res.classification);
+  }
   out.attr(g, "phi", res.phi);
   out.attr(g, "phi_err", res.phi_err);
   out.attr(g, "phi_region", "bulk slabs at least numerics.bulk_margin from both walls, sheared bed before insertion");
   out.attr(g, "contact_ratio", res.contact_ratio);
   out.attr(g, "contact_ratio_err", res.contact_ratio_err);
+  out.attr(g, "settle_in_time", res.settle_in_time, "s");
   out.attr(g, "measured_time", res.measured_time, "s");
+  out.attr(g, "removed_spheres", static_cast<double>(res.removed_spheres));
   out.attr(g, "intruder_mass", res.intruder_mass, "kg");
-  if (!c.tethered) {
-    out.attr(g, "mean_displacement", res.mean_displacement, "m");
-    out.attr(g, "classification", res.classification);
-  }
   out.attr("/", "wall_time", res.wall_s, "s");
   out.attr("/", "status", "finished");
   out.commit();

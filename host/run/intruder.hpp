@@ -18,7 +18,9 @@ struct IntruderCase {
   bool tethered = true;
   double spring = 20;              // k_sp in m_i g / d
   double measure_time = 10;        // s, time limit of the measurement
-  double min_time = 1;             // s, before the stop criterion is looked at
+  double settle_in_time = 0.5;     // s, after insertion and before samples count (the spring-mass
+                                   // relaxation and the bed's rearrangement around the intruder)
+  double min_time = 1;             // s, of counted samples before the stop criterion is looked at
   double target_rel_error = 0.05;  // stop when u(F) / |F| falls below this (tethered)
   double sample_interval = 0.001;  // s, intruder height samples
   double neutral_threshold = 3;    // d, untethered: |mean displacement| below it is neutral
@@ -29,12 +31,17 @@ struct IntruderCase {
 
 IntruderCase read_intruder_case(CaseReader& r);
 
+// Tethered runs fill the force fields (z_eq .. f_over_buoyancy_err); untethered runs fill
+// mean_displacement and classification instead and leave the force fields 0. The output file
+// and `segforce summary` carry only the fields of the run's mode.
 struct IntruderResult {
   std::string mode;         // "tethered" or "untethered"
   std::string stop_reason;  // "target uncertainty reached" / "time limit"
   double intruder_mass = 0, intruder_volume = 0;  // kg, m^3
   double z0 = 0;                                  // m
-  double measured_time = 0;                       // s
+  double settle_in_time = 0;                      // s, discarded after insertion
+  double measured_time = 0;                       // s, counted samples (after the settle-in)
+  long removed_spheres = 0;                       // bed spheres the intruder replaced
   long samples = 0;
   double z_eq = 0, z_eq_err = 0, z_eq_err_blocking = 0;  // m
   double force = 0, force_err = 0;                       // N
