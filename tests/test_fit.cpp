@@ -117,6 +117,43 @@ TEST(Stats, ErrorOfCorrelatedMeanCoversTheTruth) {
   }
 }
 
+// The intruder's regime: its height series, sampled every 1 ms, is correlated over ~0.3 s
+// (Zhang's A ~ 200 .. 360 in tests/test_intruder.cpp's runs), with only n / A ~ 30 .. 100
+// effective samples. AR(1) with phi = 0.99 (A = 199) at n = 8192 (n / A = 41) and 16384 (82).
+// There the cut-off band 2 sqrt((1 + 2 sum rho^2) / n) is wide (0.22 at n = 8192) and the
+// autocorrelation tail beyond it is dropped: for AR(1) the tail is rho_m / (1 - phi), so u^2 is
+// low by ~22 % at n / A = 41 and ~15 % at 82 (measured: <u^2>/var = 0.77 and 0.84; 1-sigma
+// coverage 0.58 and 0.62, 2-sigma 0.87 and 0.93 with these seeds). This pins that known
+// shortfall: u is ~10 % low in the intruder's regime, which the intruder tests' 2-sigma
+// intervals absorb. A worse estimator (coverage 10 points lower still, or u^2 low by more than
+// 30 %) fails; so does one that stops truncating (u^2 above 1.15 var on average).
+TEST(Stats, ErrorOfStronglyCorrelatedMeanCoversTheTruth) {
+  const int draws = 400;
+  const double mu = 3.0, phi = 0.99;
+  for (std::size_t n : {8192u, 16384u}) {
+    std::mt19937_64 rng(777 + n);
+    int z68 = 0, z95 = 0;
+    double z_var = 0;
+    const double var_true = ar1_var_mean(n, phi);
+    for (int k = 0; k < draws; ++k) {
+      const auto x = ar1(rng, n, phi, mu);
+      const MeanError z = segforce::zhang_mean(x);
+      const double dz = std::fabs(z.mean - mu);
+      z68 += dz <= kZ68 * z.error;
+      z95 += dz <= kZ95 * z.error;
+      z_var += z.error * z.error / var_true / draws;
+    }
+    std::printf("phi 0.99, n %zu: coverage zhang %.3f / %.3f; <u^2>/var %.3f\n", n, z68 / double(draws),
+                z95 / double(draws), z_var);
+    EXPECT_GT(z68 / double(draws), kP68 - 0.1 - band(kP68, draws)) << "n " << n;
+    EXPECT_LT(z68 / double(draws), kP68 + band(kP68, draws)) << "n " << n;
+    EXPECT_GT(z95 / double(draws), kP95 - 0.08 - band(kP95, draws)) << "n " << n;
+    EXPECT_LT(z95 / double(draws), kP95 + band(kP95, draws)) << "n " << n;
+    EXPECT_GT(z_var, 0.7) << "n " << n;
+    EXPECT_LT(z_var, 1.15) << "n " << n;
+  }
+}
+
 // mu(I) with glass-bead values of Jop et al. (2006), on a grid spanning the paper's I range.
 TEST(Fit, MuOfIRecoversParametersWithHonestErrors) {
   const double mu_s = 0.38, mu_2 = 0.64, I0 = 0.279;

@@ -110,6 +110,8 @@ int main(int argc, char** argv) {
                       r.classification.c_str());
         }
         std::printf("  <N_c / N_n>              %.3f +- %.3f\n", r.contact_ratio, r.contact_ratio_err);
+        std::printf("  x slip through the bed   %.4f +- %.4f m/s (bed lag behind gammadot z: %.4f m/s)\n", r.slip,
+                    r.slip_err, r.bed_lag);
         std::printf("result written to %s\n", c.shear.output.c_str());
         return 0;
       }

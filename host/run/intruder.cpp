@@ -115,6 +115,17 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   Progress progress(sc.settle_time + sc.shear_time + c.settle_in_time + c.measure_time, static_cast<long>(cell.spec.particles.size()),
                     sc.progress);
 
+  // Slab profiles (phi before insertion; the bed's x lag during the measurement).
+  const double dz = sc.slab_d * d;
+  const int nslab = static_cast<int>(std::ceil((sc.height_d + 2) * d / dz));
+  Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::intruder::pspec", 1);
+  auto ph = Kokkos::create_mirror_view(pspec);
+  ph(0).z0 = 0;
+  ph(0).dz = dz;
+  Kokkos::deep_copy(pspec, ph);
+  ProfileView acc("segforce::intruder::acc", 1, nslab, profile::NCOL);
+  auto acc_h = Kokkos::create_mirror_view(acc);
+
   // --- Phase A: load and shear the bed without the intruder; measure its bulk phi. ---------
   double z_wall = 0, vz_wall = 0;
   std::vector<ParticleSpec> state;
@@ -128,15 +139,6 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
     ctl.add(0, std::move(servo0));
     const long n_settle = std::lround(sc.settle_time / sc.dt), n_shear = std::lround(sc.shear_time / sc.dt);
     const long prof_every = std::max(1L, std::lround(sc.profile_interval / sc.dt));
-    const double dz = sc.slab_d * d;
-    const int nslab = static_cast<int>(std::ceil((sc.height_d + 2) * d / dz));
-    Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::intruder::pspec", 1);
-    auto ph = Kokkos::create_mirror_view(pspec);
-    ph(0).z0 = 0;
-    ph(0).dz = dz;
-    Kokkos::deep_copy(pspec, ph);
-    ProfileView acc("segforce::intruder::acc", 1, nslab, profile::NCOL);
-    auto acc_h = Kokkos::create_mirror_view(acc);
     for (long step = 0; step < n_settle + n_shear; ++step) {
       if (step == n_settle) {
         auto s2 = std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, true), servo->height(),
@@ -232,7 +234,7 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   // the collapse of the hole left by the removed spheres, the contact springs that the new
   // engine starts from zero) before any sample counts.
   const long settle_in_steps = std::lround(c.settle_in_time / sc.dt);
-  std::vector<double> wall_series;
+  std::vector<double> wall_series, lag_i_series, lag_bed_series;
   for (long step = 0; step < settle_in_steps; ++step) {
     ctl.update(b, sc.dt);
     b.step();
@@ -256,6 +258,25 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
       if (z_series.size() % 10 == 0) {
         const ShellCounts sh = shell_counts(b.state(), b.geometry(0), intruder_gid, xi, r_i, c.shell * d + r_i);
         if (sh.neighbours > 0) ratio_series.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
+        // x lag behind the stabilising target gammadot z: the intruder's, and the bed's (bulk
+        // slabs, the intruder taken out). Their difference is the intruder's slip through the
+        // bed, which the stabilising force sets (slip ~ tau_s times the x force mismatch).
+        Kokkos::deep_copy(acc, 0.0);
+        b.accumulate_profiles(pspec, acc);
+        Kokkos::deep_copy(acc_h, acc);
+        const double lag_i = sc.gammadot * xi.z - vi.x;
+        double mom = 0, mass = 0;
+        for (int k = 0; k < nslab; ++k) {
+          if (k * dz < sc.bulk_margin_d * d || (k + 1) * dz > servo->height() - sc.bulk_margin_d * d) continue;
+          mom += sc.gammadot * acc_h(0, k, profile::MASS_Z) - acc_h(0, k, profile::MOM_X);
+          mass += acc_h(0, k, profile::MASS);
+          if (static_cast<int>(std::floor(xi.z / dz)) == k) {
+            mom -= res.intruder_mass * lag_i;
+            mass -= res.intruder_mass;
+          }
+        }
+        lag_i_series.push_back(lag_i);
+        lag_bed_series.push_back(mass > 0 ? mom / mass : 0);
       }
     }
     if ((step + 1) % 1000 == 0) {
@@ -285,6 +306,14 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
     const double rp = res.phi_err / res.phi;
     res.f_over_buoyancy_err = std::fabs(res.f_over_buoyancy) * std::sqrt(rf * rf + rp * rp);
   }
+  if (!lag_i_series.empty()) {
+    std::vector<double> slip(lag_i_series.size());
+    for (std::size_t k = 0; k < slip.size(); ++k) slip[k] = lag_i_series[k] - lag_bed_series[k];
+    const MeanError sm = zhang_mean(slip);
+    res.slip = sm.mean;
+    res.slip_err = sm.error;
+    res.bed_lag = zhang_mean(lag_bed_series).mean;
+  }
   const MeanError cr = blocking_mean(ratio_series);
   res.contact_ratio = cr.mean;
   res.contact_ratio_err = cr.error;
@@ -313,6 +342,8 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   out.dataset("/intruder/z", z_series, 1, "m");
   out.dataset("/intruder/wall_height", wall_series, 1, "m");
   out.dataset("/intruder/contact_ratio", ratio_series, 1, "");
+  out.dataset("/intruder/lag_intruder", lag_i_series, 1, "m/s");
+  out.dataset("/intruder/lag_bed", lag_bed_series, 1, "m/s");
   const std::string g = "/results";
   out.attr(g, "mode", res.mode);
   out.attr(g, "stop_reason", res.stop_reason);
@@ -336,6 +367,9 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   out.attr(g, "phi_region", "bulk slabs at least numerics.bulk_margin from both walls, sheared bed before insertion");
   out.attr(g, "contact_ratio", res.contact_ratio);
   out.attr(g, "contact_ratio_err", res.contact_ratio_err);
+  out.attr(g, "bed_lag", res.bed_lag, "m/s");
+  out.attr(g, "slip", res.slip, "m/s");
+  out.attr(g, "slip_err", res.slip_err, "m/s");
   out.attr(g, "settle_in_time", res.settle_in_time, "s");
   out.attr(g, "measured_time", res.measured_time, "s");
   out.attr(g, "removed_spheres", static_cast<double>(res.removed_spheres));

@@ -49,6 +49,11 @@ struct IntruderResult {
   double f_over_buoyancy = 0, f_over_buoyancy_err = 0;  // F / (phi rho g V_i)
   double phi = 0, phi_err = 0;                           // bulk, measured before insertion
   double contact_ratio = 0, contact_ratio_err = 0;       // <N_c / N_n>
+  // x lag behind the stabilising target gammadot z, m/s: the bed's (bulk) and the intruder's
+  // slip through it (intruder lag - bed lag; > 0: the intruder moves slower than the bed). The
+  // stabilising force turns an x force mismatch into a slip ~ tau_s, and a slip in shear into a
+  // lift: the diagnostic of a tau_s dependence.
+  double bed_lag = 0, slip = 0, slip_err = 0;
   double mean_displacement = 0;                          // m, untethered: <z - z0>
   std::string classification;                            // untethered: rise / sink / neutral
   double wall_s = 0;
