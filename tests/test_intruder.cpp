@@ -366,21 +366,29 @@ TEST(IntruderJob, UntetheredClassificationFollowsMeanDisplacement) {
 }
 
 // 4. Slow physics checks (minutes each): DISABLED_ by default; run with
-// --gtest_also_run_disabled_tests. The cell is 10 x 8 x 14 d (~1,200 spheres): the 6 x 6 x 10 d
-// cell of the fast runs keeps the intruder 4 d from the walls' centre planes and inflates the
-// force (R = 1 gave F/(m_i g) = 2.1 +- 0.35 over 3 x 20 s there, R = 2 gave 2.0 .. 2.9 with a
-// spurious tau_s dependence; the 10 x 8 x 14 d cell gives the paper's values within error; see
-// docs/case-format.md). The pre-shear (0.3 s loading + 0.6 s shear) reaches the steady state of
-// these cells; the settle-in is the default 0.5 s; target_rel_error = 0 so that every run
-// measures for its whole measure_time (an error-based stop would bias the comparison). The code
-// is deterministic, so `segforce run` of the same case text gives the same numbers.
-std::string physics_case(double R, double spring, double tau_s, long seed, double measure, const std::string& out) {
+// --gtest_also_run_disabled_tests. The R = 2 checks use a 10 x 8 x 14 d cell (~1,400 spheres):
+// in the 6 x 6 x 10 d cell of the fast runs R = 2 gave F/(m_i g) = 2.0 .. 2.9 with a tau_s
+// dependence beyond error, against 1.5 .. 2.0 within error in the larger cell. R = 1 did not
+// depend on the cell (2.16 +- 0.47 and 2.14 +- 0.51 in 6 x 6 x 10 d, 2.30 +- 0.60 in
+// 10 x 8 x 14 d, all at k_sp = 20 m_i g / d), so its check uses the cheap cell. The pre-shear is
+// 0.3 s loading + `shear` s of shear (steady for these cells); the settle-in is the default
+// 0.5 s; target_rel_error = 0 so that every run measures for its whole measure_time (an
+// error-based stop would bias the comparison). The code is deterministic, so `segforce run` of
+// the same case text gives the same numbers.
+struct Cell {
+  double length, width, height, shear;
+};
+constexpr Cell kSmallCell{6, 6, 10, 0.5};
+constexpr Cell kLargeCell{10, 8, 14, 0.6};
+
+std::string physics_case(const Cell& cell, double R, double spring, double tau_s, long seed, double measure,
+                         const std::string& out) {
   char buf[1024];
   std::snprintf(buf, sizeof buf,
-                "[run]\nsettle_time = 0.3\nshear_time = 0.6\nprogress = false\noutput = \"%s\"\n"
-                "[bed]\nlength = 10\nwidth = 8\nheight = 14\nseed = %ld\n[shear]\ntau_s = %g\n"
+                "[run]\nsettle_time = 0.3\nshear_time = %g\nprogress = false\noutput = \"%s\"\n"
+                "[bed]\nlength = %g\nwidth = %g\nheight = %g\nseed = %ld\n[shear]\ntau_s = %g\n"
                 "[intruder]\nsize_ratio = %g\nspring = %g\nmeasure_time = %g\ntarget_rel_error = 0\n",
-                out.c_str(), seed, tau_s, R, spring, measure);
+                cell.shear, out.c_str(), cell.length, cell.width, cell.height, seed, tau_s, R, spring, measure);
   return buf;
 }
 
@@ -398,20 +406,31 @@ double force_after(const std::string& out, const IntruderRun& run, double skip) 
 
 // (a) R = 1, R_rho = 1: the intruder is a bed particle, whose time-averaged bed force is its
 // weight (stationary state: <dv_z/dt> = 0 for a bed sphere), so F / (m_i g) = 1 within 2
-// reported standard errors (a 95 % interval). The bed force on a d sphere fluctuates by many
-// times its weight (the z series is correlated over ~0.3 s, Zhang's A ~ 300 at 1 ms samples), so
-// its mean converges slowly: 20 s give u ~ 0.5; the test requires u < 0.6 so that the interval
-// 1 +- 2 u excludes the small cell's 2.1. The settle-in must not matter: dropping another
-// 1 s of samples moves F by less than one standard error.
+// standard errors (a 95 % interval) of the inverse-variance mean of two independent runs
+// (seeds 3 and 11, 20 s each). The bed force on a d sphere fluctuates by many times its weight
+// (the z series is correlated over ~0.3 s, Zhang's A ~ 300 at 1 ms samples), so its mean
+// converges slowly: 20 s give u ~ 0.5 .. 0.65 each; the test requires u < 0.5 for the
+// combination so that 1 +- 2 u excludes no support (F = 0) and twice the weight. The settle-in
+// must not matter: dropping another 1 s of samples moves each F by less than its standard error.
+// Status (see docs/physics.md): this test fails at present, F / (m_i g) = 1.96 +- 0.40.
 TEST(IntruderPhysics, DISABLED_BedParticleFeelsItsWeight) {
-  const std::string out = temp_output("segforce_test_intruder_r1.h5");
-  IntruderRun run = run_case(physics_case(1, 20, 0.02, 3, 20, out), "r1.toml");
-  EXPECT_NEAR(run.r.f_over_mg, 1.0, 2 * run.r.f_over_mg_err);
-  EXPECT_LT(run.r.f_over_mg_err, 0.6) << "too short to resolve F = m_i g";
-  const double later = force_after(out, run, 1.0);
-  std::printf("[intruder] r1: F/(m_i g) = %.3f; without the first 1 s of samples %.3f\n", run.r.f_over_mg, later);
-  EXPECT_NEAR(later, run.r.f_over_mg, run.r.f_over_mg_err);
-  fs::remove(out);
+  double sum_w = 0, sum_wf = 0;
+  for (long seed : {3L, 11L}) {
+    const std::string out = temp_output(("segforce_test_intruder_r1_" + std::to_string(seed) + ".h5").c_str());
+    IntruderRun run = run_case(physics_case(kSmallCell, 1, 20, 0.02, seed, 20, out), "r1.toml");
+    const double later = force_after(out, run, 1.0);
+    std::printf("[intruder] r1 seed %ld: F/(m_i g) = %.3f +- %.3f; without the first 1 s of samples %.3f\n", seed,
+                run.r.f_over_mg, run.r.f_over_mg_err, later);
+    EXPECT_NEAR(later, run.r.f_over_mg, run.r.f_over_mg_err) << "seed " << seed;
+    const double w = 1 / (run.r.f_over_mg_err * run.r.f_over_mg_err);
+    sum_w += w;
+    sum_wf += w * run.r.f_over_mg;
+    fs::remove(out);
+  }
+  const double f = sum_wf / sum_w, u = 1 / std::sqrt(sum_w);
+  std::printf("[intruder] r1 combined: F/(m_i g) = %.3f +- %.3f\n", f, u);
+  EXPECT_NEAR(f, 1.0, 2 * u);
+  EXPECT_LT(u, 0.5) << "too short to resolve F = m_i g";
 }
 
 // (b) The measured force is a property of the bed, not of the probe or the stabilisation: with
@@ -427,8 +446,8 @@ void expect_same_force(const IntruderRun& a, const IntruderRun& b, const char* w
 TEST(IntruderPhysics, DISABLED_ForceIndependentOfSpring) {
   const std::string o1 = temp_output("segforce_test_intruder_k10.h5");
   const std::string o2 = temp_output("segforce_test_intruder_k40.h5");
-  const IntruderRun a = run_case(physics_case(2, 10, 0.02, 5, 8, o1), "k10.toml");
-  const IntruderRun b = run_case(physics_case(2, 40, 0.02, 5, 8, o2), "k40.toml");
+  const IntruderRun a = run_case(physics_case(kLargeCell, 2, 10, 0.02, 5, 8, o1), "k10.toml");
+  const IntruderRun b = run_case(physics_case(kLargeCell, 2, 40, 0.02, 5, 8, o2), "k40.toml");
   expect_same_force(a, b, "k_sp = 10 vs 40 m_i g/d");
   fs::remove(o1);
   fs::remove(o2);
@@ -437,8 +456,8 @@ TEST(IntruderPhysics, DISABLED_ForceIndependentOfSpring) {
 TEST(IntruderPhysics, DISABLED_ForceIndependentOfStabilisingTime) {
   const std::string o1 = temp_output("segforce_test_intruder_tau1.h5");
   const std::string o2 = temp_output("segforce_test_intruder_tau4.h5");
-  const IntruderRun a = run_case(physics_case(2, 20, 0.01, 5, 8, o1), "tau01.toml");
-  const IntruderRun b = run_case(physics_case(2, 20, 0.04, 5, 8, o2), "tau04.toml");
+  const IntruderRun a = run_case(physics_case(kLargeCell, 2, 20, 0.01, 5, 8, o1), "tau01.toml");
+  const IntruderRun b = run_case(physics_case(kLargeCell, 2, 20, 0.04, 5, 8, o2), "tau04.toml");
   expect_same_force(a, b, "tau_s = 0.01 vs 0.04 s");
   fs::remove(o1);
   fs::remove(o2);
