@@ -436,6 +436,8 @@ TEST(IntruderPhysics, DISABLED_BedParticleFeelsItsWeight) {
 // (b) The measured force is a property of the bed, not of the probe or the stabilisation: with
 // k_sp 10 vs 40 m_i g / d, and with tau_s 0.01 vs 0.04 s, F / (m_i g) of R = 2 agrees within 2
 // combined standard errors, 2 sqrt(u1^2 + u2^2) (independent runs: different trajectories).
+// Measured (8 s each, ~6 min of one core per run): k_sp 1.457 +- 0.413 vs 2.341 +- 0.329
+// (1.7 combined errors); tau_s 1.490 +- 0.278 vs 1.995 +- 0.442 (1.0).
 void expect_same_force(const IntruderRun& a, const IntruderRun& b, const char* what) {
   const double u = std::hypot(a.r.f_over_mg_err, b.r.f_over_mg_err);
   EXPECT_NEAR(a.r.f_over_mg, b.r.f_over_mg, 2 * u) << what;
