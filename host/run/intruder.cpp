@@ -21,6 +21,7 @@ IntruderCase read_intruder_case(CaseReader& r) {
   c.tethered = r.boolean("intruder", "tethered", true);
   c.spring = r.number("intruder", "spring", 20, "m_i g / d", Range::open_closed(0, 1e6));
   c.measure_time = r.number("intruder", "measure_time", 10, "s", Range::open_closed(0, 1e6));
+  c.settle_in_time = r.number("intruder", "settle_in_time", 0.5, "s", Range::nonnegative());
   c.min_time = r.number("intruder", "min_time", 1, "s", Range::nonnegative());
   c.target_rel_error = r.number("intruder", "target_rel_error", 0.05, "", Range::nonnegative());
   c.sample_interval = r.number("intruder", "sample_interval", 0.001, "s", Range::open_closed(0, 10));
@@ -41,10 +42,17 @@ IntruderCase read_intruder_case(CaseReader& r) {
   s.bed.width = s.width_d * s.bed.d;
   c.length_d = s.length_d;
   c.width_d = s.width_d;
-  if (s.height_d < 2 * c.size_ratio + 4)
-    r.fail("bed.height", "= " + std::to_string(s.height_d) + " d cannot hold an intruder of " +
-                             std::to_string(c.size_ratio) + " d at mid height a diameter clear of both walls: allowed >= " +
-                             std::to_string(2 * c.size_ratio + 4) + " d");
+  if (s.height_d < 2 * c.size_ratio + 4) {
+    // Name the field the case set: the height, or the particle count that gave it.
+    const std::string need_h = std::to_string(2 * c.size_ratio + 4);
+    const std::string what = "cannot hold an intruder of " + std::to_string(c.size_ratio) +
+                             " d at mid height a diameter clear of both walls";
+    if (r.has("bed", "particles"))
+      r.fail("bed.particles", "= " + std::to_string(r.integer("bed", "particles", 0, 0, 100000000)) + " gives a bed " +
+                                  std::to_string(s.height_d) + " d high, which " + what + ": it must give >= " + need_h +
+                                  " d in this box");
+    r.fail("bed.height", "= " + std::to_string(s.height_d) + " d " + what + ": allowed >= " + need_h + " d");
+  }
   return c;
 }
 
@@ -141,7 +149,10 @@ SystemSpec insert_intruder(const IntruderCase& c, const ShearedBed& bed, int mat
       Vec3 dx = p.x - centre;
       dx.x -= sc.bed.length * std::nearbyint(dx.x / sc.bed.length);
       dx.y -= sc.bed.width * std::nearbyint(dx.y / sc.bed.width);
-      if (norm(dx) < r_i + p.radius) continue;
+      if (norm(dx) < r_i + p.radius) {
+        ++res.removed_spheres;
+        continue;
+      }
     }
     spec.particles.push_back(p);
   }
@@ -165,6 +176,9 @@ struct Measurement {
   gid_t gid = 0;  // the intruder
   double k_sp = 0, m_i_g = 0, r_i = 0;
   long sample_every = 1, max_steps = 0, check_every = 1;
+  long settle_steps = 0;                 // settle-in after insertion, before samples count
+  double t_start = 0;                    // s, engine time at the end of the settle-in
+  const ServoWallTerm* servo = nullptr;  // the member's lid
   bool active = true;
 
   // z_eq, F and their errors from the height series so far.
@@ -184,12 +198,20 @@ struct Measurement {
     res.measured_time = measured_time;
     res.samples = static_cast<long>(series.z.size());
     res.wall_s = wall_s;
-    if (series.z.size() > 4) evaluate();
+    if (c->tethered && series.z.size() > 4) evaluate();
     res.f_over_mg = res.force / m_i_g;
     res.f_over_mg_err = res.force_err / m_i_g;
     const ShearCase& sc = c->shear;
     const double buoyancy_scale = sc.bed.density * sc.g * res.intruder_volume;  // rho g V_i (phi applied here)
-    if (res.phi > 0) {
+    if (!series.lag_intruder.empty()) {
+      std::vector<double> slip(series.lag_intruder.size());
+      for (std::size_t k = 0; k < slip.size(); ++k) slip[k] = series.lag_intruder[k] - series.lag_bed[k];
+      const MeanError sm = zhang_mean(slip);
+      res.slip = sm.mean;
+      res.slip_err = sm.error;
+      res.bed_lag = zhang_mean(series.lag_bed).mean;
+    }
+    if (c->tethered && res.phi > 0) {
       res.f_over_buoyancy = res.force / (res.phi * buoyancy_scale);
       // relative errors of F and phi add in quadrature (independent measurements)
       const double rf = res.force != 0 ? res.force_err / std::fabs(res.force) : 0;
@@ -352,12 +374,18 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     mk.r_i = 0.5 * c.size_ratio * sc.bed.d;
     mk.m_i_g = mk.res.intruder_mass * sc.g;
     mk.k_sp = c.spring * mk.m_i_g / sc.bed.d;
-    add_bed_terms(ctl, s, sc,
-                  std::make_unique<ServoWallTerm>(servo_params(sc, beds[k]->cell.wall_mass, true), beds[k]->z_wall,
-                                                  beds[k]->vz_wall));
+    auto servo = std::make_unique<ServoWallTerm>(servo_params(sc, beds[k]->cell.wall_mass, true), beds[k]->z_wall,
+                                                 beds[k]->vz_wall);
+    mk.servo = servo.get();
+    add_bed_terms(ctl, s, sc, std::move(servo));
     if (c.tethered) ctl.add(s, std::make_unique<TetherTerm>(mk.k_sp, mk.res.z0));
     mk.sample_every = std::max(1L, std::lround(c.sample_interval / sc.dt));
     mk.max_steps = std::lround(c.measure_time / sc.dt);
+    // Settle-in: the intruder, its spring and the bed around it relax (the spring-mass
+    // transient, the collapse of the hole left by the removed spheres, the contact springs that
+    // the new engine starts from zero) before any sample counts.
+    mk.settle_steps = std::lround(c.settle_in_time / sc.dt);
+    mk.res.settle_in_time = mk.settle_steps * sc.dt;
     mk.check_every = std::max(mk.sample_every, std::lround(0.25 / sc.dt));
   }
   std::vector<IntruderResult> results(S);
@@ -367,29 +395,73 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   }
   Engine b(engine_config(s0), MaterialTable(materials), specs);
   const double t_phase_a = s0.settle_time + s0.shear_time;
-  const double t_start = b.time();
+  for (Measurement& mk : m) mk.t_start = b.time() + mk.settle_steps * s0.dt;
   const auto end_member = [&](std::size_t k) {
-    m[k].finish(b.time() - t_start, progress.elapsed_s());
+    m[k].finish(std::max(0.0, b.time() - m[k].t_start), progress.elapsed_s());
     if (done) done(k, m[k].res, m[k].series);
   };
+  // Slab profiles of every system, for the bed's x lag next to the intruder's.
+  const index_t nsys = static_cast<index_t>(specs.size());
+  int nslab = 1;
+  Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::intruder::pspec_b", nsys);
+  auto ph = Kokkos::create_mirror_view(pspec);
+  for (std::size_t k = 0; k < S; ++k) {
+    if (!m[k].active) continue;
+    const ShearCase& sc = cases[k]->shear;
+    const double dz = sc.slab_d * sc.bed.d;
+    nslab = std::max(nslab, static_cast<int>(std::ceil((sc.height_d + 2) * sc.bed.d / dz)));
+    ph(static_cast<index_t>(system_of[k])).z0 = 0;
+    ph(static_cast<index_t>(system_of[k])).dz = dz;
+  }
+  Kokkos::deep_copy(pspec, ph);
+  ProfileView acc("segforce::intruder::acc_b", nsys, nslab, profile::NCOL);
+  auto acc_h = Kokkos::create_mirror_view(acc);
   long max_steps = 0;
-  for (const Measurement& mk : m) max_steps = std::max(max_steps, mk.active ? mk.max_steps : 0);
+  for (const Measurement& mk : m) max_steps = std::max(max_steps, mk.active ? mk.settle_steps + mk.max_steps : 0);
   std::size_t active = 0;
   for (const Measurement& mk : m) active += mk.active ? 1 : 0;
   for (long step = 0; step < max_steps && active > 0; ++step) {
     ctl.update(b, s0.dt);
     b.step();
+    bool profiles_now = false;  // profiles of this step computed (once for all members)
     for (std::size_t k = 0; k < S; ++k) {
       Measurement& mk = m[k];
-      if (!mk.active || (step + 1) % mk.sample_every != 0) continue;
+      const long local = step - mk.settle_steps;  // steps since the settle-in ended
+      if (!mk.active || local < 0 || (local + 1) % mk.sample_every != 0) continue;
       Vec3 xi, vi;
       particle_of_gid(b.state(), b.index_of_gid(), mk.gid, xi, vi);
-      mk.series.time.push_back(b.time() - t_start);
+      mk.series.time.push_back(b.time() - mk.t_start);
       mk.series.z.push_back(xi.z);
+      mk.series.wall_height.push_back(mk.servo->height());
       if (mk.series.z.size() % 10 == 0) {
-        const ShellCounts sh = shell_counts(b.state(), b.geometry(static_cast<index_t>(system_of[k])), mk.gid, xi,
-                                            mk.r_i, mk.c->shell * mk.c->shear.bed.d + mk.r_i);
+        const index_t sys = static_cast<index_t>(system_of[k]);
+        const ShearCase& sc = mk.c->shear;
+        const double d = sc.bed.d;
+        const ShellCounts sh = shell_counts(b.state(), b.geometry(sys), mk.gid, xi, mk.r_i, mk.c->shell * d + mk.r_i);
         if (sh.neighbours > 0) mk.series.contact_ratio.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
+        // x lag behind the stabilising target gammadot z: the intruder's, and the bed's (bulk
+        // slabs, the intruder taken out). Their difference is the intruder's slip through the
+        // bed, which the stabilising force sets (slip ~ tau_s times the x force mismatch).
+        if (!profiles_now) {
+          Kokkos::deep_copy(acc, 0.0);
+          b.accumulate_profiles(pspec, acc);
+          Kokkos::deep_copy(acc_h, acc);
+          profiles_now = true;
+        }
+        const double dz = ph(sys).dz;
+        const double lag_i = sc.gammadot * xi.z - vi.x;
+        double mom = 0, mass = 0;
+        for (int j = 0; j < nslab; ++j) {
+          if (j * dz < sc.bulk_margin_d * d || (j + 1) * dz > mk.servo->height() - sc.bulk_margin_d * d) continue;
+          mom += sc.gammadot * acc_h(sys, j, profile::MASS_Z) - acc_h(sys, j, profile::MOM_X);
+          mass += acc_h(sys, j, profile::MASS);
+          if (static_cast<int>(std::floor(xi.z / dz)) == j) {
+            mom -= mk.res.intruder_mass * lag_i;
+            mass -= mk.res.intruder_mass;
+          }
+        }
+        mk.series.lag_intruder.push_back(lag_i);
+        mk.series.lag_bed.push_back(mass > 0 ? mom / mass : 0);
       }
     }
     if ((step + 1) % 1000 == 0) {
@@ -407,8 +479,10 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     for (std::size_t k = 0; k < S; ++k) {
       Measurement& mk = m[k];
       if (!mk.active) continue;
-      bool stop = step + 1 >= mk.max_steps;
-      if (mk.c->tethered && (step + 1) % mk.check_every == 0 && b.time() - t_start >= mk.c->min_time &&
+      const long local = step - mk.settle_steps;
+      if (local < 0) continue;
+      bool stop = local + 1 >= mk.max_steps;
+      if (mk.c->tethered && (local + 1) % mk.check_every == 0 && b.time() - mk.t_start >= mk.c->min_time &&
           mk.series.z.size() > 20) {
         mk.evaluate();
         if (std::fabs(mk.res.force) > 0 && mk.res.force_err / std::fabs(mk.res.force) < mk.c->target_rel_error) {
@@ -428,7 +502,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
 
 IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   const ShearCase& sc = c.shear;
-  Progress progress(sc.settle_time + sc.shear_time + c.measure_time, sc.particles, sc.progress);
+  Progress progress(sc.settle_time + sc.shear_time + c.settle_in_time + c.measure_time, sc.particles, sc.progress);
   const std::vector<ShearedBed> beds = shear_beds({sc}, progress);
   if (!beds[0].error.empty()) throw std::runtime_error(beds[0].error);
   IntruderSeries series;
@@ -458,34 +532,43 @@ void write_intruder_output(const IntruderCase& c, const IntruderResult& res, con
   out.attr("/case", "box_length", c.length_d, "d");
   out.attr("/case", "box_width", c.width_d, "d");
   out.attr("/case", "box_rule", "length and width at least 3 R d");
-  out.attr("/case", "spring_constant", k_sp, "N/m");
+  if (c.tethered) out.attr("/case", "spring_constant", k_sp, "N/m");
   out.dataset("/intruder/time", series.time, 1, "s");
   out.dataset("/intruder/z", series.z, 1, "m");
+  out.dataset("/intruder/wall_height", series.wall_height, 1, "m");
   out.dataset("/intruder/contact_ratio", series.contact_ratio, 1, "");
+  out.dataset("/intruder/lag_intruder", series.lag_intruder, 1, "m/s");
+  out.dataset("/intruder/lag_bed", series.lag_bed, 1, "m/s");
   const std::string g = "/results";
   out.attr(g, "mode", res.mode);
   out.attr(g, "stop_reason", res.stop_reason);
   out.attr(g, "z0", res.z0, "m");
-  out.attr(g, "z_eq", res.z_eq, "m");
-  out.attr(g, "z_eq_err", res.z_eq_err, "m");
-  out.attr(g, "z_eq_err_blocking", res.z_eq_err_blocking, "m");
-  out.attr(g, "force", res.force, "N");
-  out.attr(g, "force_err", res.force_err, "N");
-  out.attr(g, "f_over_mg", res.f_over_mg);
-  out.attr(g, "f_over_mg_err", res.f_over_mg_err);
-  out.attr(g, "f_over_buoyancy", res.f_over_buoyancy);
-  out.attr(g, "f_over_buoyancy_err", res.f_over_buoyancy_err);
+  if (c.tethered) {
+    out.attr(g, "z_eq", res.z_eq, "m");
+    out.attr(g, "z_eq_err", res.z_eq_err, "m");
+    out.attr(g, "z_eq_err_blocking", res.z_eq_err_blocking, "m");
+    out.attr(g, "force", res.force, "N");
+    out.attr(g, "force_err", res.force_err, "N");
+    out.attr(g, "f_over_mg", res.f_over_mg);
+    out.attr(g, "f_over_mg_err", res.f_over_mg_err);
+    out.attr(g, "f_over_buoyancy", res.f_over_buoyancy);
+    out.attr(g, "f_over_buoyancy_err", res.f_over_buoyancy_err);
+  } else {
+    out.attr(g, "mean_displacement", res.mean_displacement, "m");
+    out.attr(g, "classification", res.classification);
+  }
   out.attr(g, "phi", res.phi);
   out.attr(g, "phi_err", res.phi_err);
   out.attr(g, "phi_region", "bulk slabs at least numerics.bulk_margin from both walls, sheared bed before insertion");
   out.attr(g, "contact_ratio", res.contact_ratio);
   out.attr(g, "contact_ratio_err", res.contact_ratio_err);
+  out.attr(g, "bed_lag", res.bed_lag, "m/s");
+  out.attr(g, "slip", res.slip, "m/s");
+  out.attr(g, "slip_err", res.slip_err, "m/s");
+  out.attr(g, "settle_in_time", res.settle_in_time, "s");
   out.attr(g, "measured_time", res.measured_time, "s");
+  out.attr(g, "removed_spheres", static_cast<double>(res.removed_spheres));
   out.attr(g, "intruder_mass", res.intruder_mass, "kg");
-  if (!c.tethered) {
-    out.attr(g, "mean_displacement", res.mean_displacement, "m");
-    out.attr(g, "classification", res.classification);
-  }
   if (extra) extra(out);
   out.attr("/", "wall_time", res.wall_s, "s");
   out.attr("/", "status", "finished");
