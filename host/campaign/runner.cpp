@@ -251,7 +251,7 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
       }
       bed_of[k] = it->second;
       particles += ic.shear.particles;
-      t_end = std::max(t_end, ic.shear.settle_time + ic.shear.shear_time + ic.measure_time);
+      t_end = std::max(t_end, ic.shear.settle_time + ic.shear.shear_time + ic.settle_in_time + ic.measure_time);
     }
     std::fprintf(o.log, "batch %zu: %zu member%s on %zu bed%s, ~%ld spheres, dt = %.4g s\n", batch_no, ms.size(),
                  ms.size() == 1 ? "" : "s", bed_cases.size(), bed_cases.size() == 1 ? "" : "s", particles,
