@@ -122,7 +122,7 @@ def tethered_at_reference(d):
 
 
 def empty(ax, what):
-    ax.text(0.5, 0.5, f"no finished members for {what}", ha="center", va="center", transform=ax.transAxes)
+    ax.text(0.5, 0.5, f"no finished members for\n{what}", ha="center", va="center", fontsize=8, transform=ax.transAxes)
 
 
 def shade_sink(ax, y0=1.0):
@@ -268,8 +268,11 @@ def fig3a(d, outdir, fit):
         empty(ax, "Fig. 3a")
     label = fit["source"]
     if fit.get("ok") and "c1_err" in fit:
-        label += (f": $c_1$ = {fit['c1']:.2f}$\\pm${fit['c1_err']:.2f}, $c_2$ = {fit['c2']:.2f}$\\pm${fit['c2_err']:.2f},"
-                  f"\n$R_1$ = {fit['R1']:.2f}$\\pm${fit['R1_err']:.2f}, $R_2$ = {fit['R2']:.2f}$\\pm${fit['R2_err']:.2f}")
+        def pe(k, sym):
+            e = fit[k + "_err"]
+            return f"{sym} = {fit[k]:.2f}" + (f"$\\pm${e:.2f}" if e > 0 else " (fixed)")
+        label += (": " + pe("c1", "$c_1$") + ", " + pe("c2", "$c_2$") + ",\n" + pe("R1", "$R_1$") + ", " +
+                  pe("R2", "$R_2$") + f", $\\chi^2$/dof = {fit['chi2']:.2f}")
     if fit.get("ok"):
         ax.plot(R, f_of_R(R, fit), "k-", lw=1.3, label="$f(R)$, " + label)
         ax.plot(R, 1 - fit["c1"] * np.exp(-R / fit["R1"]), "k--", lw=0.8, label="$1 - c_1 e^{-R/R_1}$")
@@ -293,6 +296,8 @@ def fig3a(d, outdir, fit):
     ins.set_title("inset: extreme cases (line: $f(R)$ as left)", fontsize=8)
     if quasistatic.any() or frictionless.any():
         ins.legend(fontsize=7)
+    else:
+        empty(ins, "the extreme cases (I < 0.01, mu_i = 0)")
     save(fig, outdir, "fig3a")
 
 

@@ -30,11 +30,11 @@ FitData f_fit_data(const std::vector<ResultsTable>& tables, bool all_friction) {
 }
 
 CampaignFit fit_campaign(const std::vector<ResultsTable>& tables, const std::vector<std::string>& paths,
-                         bool all_friction) {
+                         bool all_friction, const std::vector<double>& fixed) {
   CampaignFit f;
   f.tables = paths;
   f.data = f_fit_data(tables, all_friction);
-  f.fit = fit_f_of_R(f.data.R, f.data.y, f.data.sy);
+  f.fit = fit_f_of_R(f.data.R, f.data.y, f.data.sy, fixed);
   if (f.fit.ok) f.shape = f_shape(f.fit.p, f.fit.cov);
   f.paper_shape = f_shape(paper_f_parameters(), Eigen::MatrixXd());
   const std::size_t n = f.data.phi.size();
@@ -91,20 +91,33 @@ void write_campaign_fit(const CampaignFit& f, const std::string& path) {
 std::string campaign_fit_text(const CampaignFit& f) {
   std::string s = "f(R) = " + f.fit.model + ", fitted to F / (phi rho g V_i) of " + std::to_string(f.data.R.size()) +
                   " tethered members\n";
-  if (!f.fit.ok) return s + "no fit: " + f.fit.message + "\n";
+  if (!f.fit.ok) {
+    s += "no fit: " + f.fit.message + "\n";
+    if (f.fit.p.allFinite()) {  // where the minimiser ended, for the record
+      s += "  (where it ended:";
+      for (int k = 0; k < 4; ++k) s += " " + f.fit.names[k] + format(" = %.4g", f.fit.p(k));
+      s += format(", chi2/dof = %.3g)\n", f.fit.reduced_chi2());
+    }
+    return s;
+  }
   s += format("  chi2/dof = %.4g / %.0f = %.3g (errors below from the members' standard errors; x sqrt(chi2/dof) if "
             "that is far from 1)\n",
             f.fit.chi2, static_cast<double>(f.fit.dof), f.fit.reduced_chi2());
   const Eigen::VectorXd pp = paper_f_parameters();
   for (int k = 0; k < 4; ++k)
     s += "  " + f.fit.names[k] +
-         format(" = %8.4f +- %.4f   (scaled %.4f)   paper %.2f\n", f.fit.p(k), f.fit.err(k), f.fit.err_scaled()(k), pp(k));
+         (f.fit.err(k) > 0 ? format(" = %8.4f +- %.4f   (scaled %.4f)   paper %.2f\n", f.fit.p(k), f.fit.err(k),
+                                    f.fit.err_scaled()(k), pp(k))
+                           : format(" = %8.4f  fixed                paper %.2f\n", f.fit.p(k), pp(k)));
+  if (!f.fit.message.empty()) s += "  note: " + f.fit.message + "\n";
   s += "  covariance:\n";
   for (int i = 0; i < 4; ++i)
     s += format("    %+.4e %+.4e %+.4e %+.4e\n", f.fit.cov(i, 0), f.fit.cov(i, 1), f.fit.cov(i, 2), f.fit.cov(i, 3));
   s += "  correlation:";
   for (int i = 0; i < 4; ++i)
-    for (int j = i + 1; j < 4; ++j) s += " " + f.fit.names[i] + "-" + f.fit.names[j] + format(" %+.3f", f.fit.correlation(i, j));
+    for (int j = i + 1; j < 4; ++j)
+      if (f.fit.err(i) > 0 && f.fit.err(j) > 0)
+        s += " " + f.fit.names[i] + "-" + f.fit.names[j] + format(" %+.3f", f.fit.correlation(i, j));
   s += "\n";
   const double diff = f.shape.f1.value - f.inv_phi.value;
   const double sig = std::hypot(f.shape.f1.error, f.inv_phi.error);

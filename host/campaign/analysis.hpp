@@ -25,8 +25,9 @@ struct CampaignFit {
   FitData data;
   std::vector<std::string> tables;
 };
+// `fixed`: values for (c1, c2, R1, R2), NaN = free (fit_f_of_R).
 CampaignFit fit_campaign(const std::vector<ResultsTable>& tables, const std::vector<std::string>& paths,
-                         bool all_friction = false);
+                         bool all_friction = false, const std::vector<double>& fixed = {});
 void write_campaign_fit(const CampaignFit& f, const std::string& path);
 std::string campaign_fit_text(const CampaignFit& f);
 

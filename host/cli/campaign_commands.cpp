@@ -2,11 +2,15 @@
 
 #include "host/campaign/analysis.hpp"
 #include "host/campaign/runner.hpp"
+#include "host/io/format.hpp"
 #include "host/io/h5.hpp"
 
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <limits>
 #include <filesystem>
 #include <unistd.h>
 
@@ -57,6 +61,7 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
   fit_->add_option("tables", tables_, "results tables (segforce campaign)")->required()->check(CLI::ExistingFile);
   fit_->add_option("-o,--output", fit_output_, "fit file (default: the first table without .h5, plus _fit.h5)");
   fit_->add_flag("--all-friction", all_friction_, "include intruders whose friction differs from the bed's");
+  fit_->add_option("--fix", fix_, "hold parameters at values, e.g. --fix R2=2.94 (names c1, c2, R1, R2)");
   fit_->add_flag("--json", json_, "print the result as one JSON object");
 
   predict_ = app.add_subcommand("predict", "rise or sink for a size ratio R and density ratio R_rho");
@@ -75,7 +80,20 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
 int CampaignCommands::run_analysis() const {
   try {
     if (*fit_) {
-      const CampaignFit f = fit_campaign(read_tables(tables_), tables_, all_friction_);
+      std::vector<double> fixed(4, std::numeric_limits<double>::quiet_NaN());
+      for (const std::string& fx : fix_) {
+        const auto eq = fx.find('=');
+        const std::string name = fx.substr(0, eq);
+        const char* names[] = {"c1", "c2", "R1", "R2"};
+        int k = 0;
+        while (k < 4 && name != names[k]) ++k;
+        char* end = nullptr;
+        const double v = eq == std::string::npos ? 0 : std::strtod(fx.c_str() + eq + 1, &end);
+        if (k == 4 || eq == std::string::npos || end == fx.c_str() + eq + 1 || *end != '\0' || !std::isfinite(v))
+          throw std::invalid_argument("--fix " + fx + ": expected NAME=VALUE with NAME one of c1, c2, R1, R2");
+        fixed[k] = v;
+      }
+      const CampaignFit f = fit_campaign(read_tables(tables_), tables_, all_friction_, fixed);
       std::string out = fit_output_;
       if (out.empty()) {
         out = tables_.front();
@@ -118,11 +136,15 @@ int CampaignCommands::run_analysis() const {
       }
       if (*predict_) {
         const Prediction p = predict(m, R_, R_rho_);
+        const auto ve = [](const ValueError& v, const char* fmt) {
+          return format(fmt, v.value) + (v.error > 0 ? format(" +- %.4f", v.error) : std::string());
+        };
         std::printf("R = %g, R_rho = %g: %s\n", R_, R_rho_, p.verdict.c_str());
-        std::printf("  neutral density ratio phi f(R) = %.4f +- %.4f  (f(R) from %s, phi = %.4f)\n", p.neutral.value,
-                    p.neutral.error, m.source.c_str(), m.phi);
-        std::printf("  margin phi f(R) - R_rho      = %+.4f +- %.4f  (> 0 rises)\n", p.margin.value, p.margin.error);
-        std::printf("  predicted F / (m_i g)        = %.4f +- %.4f\n", p.f_over_mg.value, p.f_over_mg.error);
+        std::printf("  neutral density ratio phi f(R) = %s  (f(R) from %s, phi = %.4f)\n",
+                    ve(p.neutral, "%.4f").c_str(), m.source.c_str(), m.phi);
+        std::printf("  margin phi f(R) - R_rho      = %s  (> 0 rises)\n", ve(p.margin, "%+.4f").c_str());
+        std::printf("  predicted F / (m_i g)        = %s\n", ve(p.f_over_mg, "%.4f").c_str());
+        if (p.margin.error == 0) std::printf("  (no errors: the model has no covariance; pass --fit FIT.h5 for them)\n");
         return 0;
       }
       const PhaseComparison c = compare_phase(m, phase_entries(read_tables(tables_)));

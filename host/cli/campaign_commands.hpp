@@ -2,7 +2,7 @@
 // Subcommands for campaigns and their analysis (docs/campaigns.md):
 //   segforce campaign FILE [--shard K/N] [--batch N] [--batch-particles N] [--dry-run]
 //                          [--slurm N] [--merge TABLE...] [--collect] [-o OUT] [-q]
-//   segforce fit TABLE... [-o FIT.h5] [--all-friction] [--json]
+//   segforce fit TABLE... [-o FIT.h5] [--all-friction] [--fix NAME=VALUE ...] [--json]
 //   segforce predict R R_rho [--fit FIT.h5] [--phi PHI]
 //   segforce phase TABLE... [--fit FIT.h5] [--phi PHI]
 // fit, predict and phase need no Kokkos; campaign runs members and does.
@@ -25,7 +25,7 @@ class CampaignCommands {
  private:
   CLI::App *campaign_, *fit_, *predict_, *phase_;
   std::string file_, shard_ = "1/1", output_, fit_output_, fit_file_;
-  std::vector<std::string> merge_, tables_;
+  std::vector<std::string> merge_, tables_, fix_;
   std::size_t batch_ = 0;
   long batch_particles_ = 0;
   int slurm_ = 0;

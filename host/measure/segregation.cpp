@@ -1,5 +1,6 @@
 #include "host/measure/segregation.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -25,47 +26,110 @@ Eigen::VectorXd paper_f_parameters() {
   return p;
 }
 
-FitResult fit_f_of_R(const std::vector<double>& R, const std::vector<double>& y, const std::vector<double>& sy) {
-  const FitModel model = [](double x, const Eigen::VectorXd& p, Eigen::VectorXd* dp, double* dx) {
+namespace {
+bool interior(const Eigen::VectorXd& p) {
+  for (int k = 2; k < 4; ++k)
+    if (p(k) > 0.99e3 || p(k) < 1.01e-3) return false;
+  return true;
+}
+}  // namespace
+
+FitResult fit_f_of_R(const std::vector<double>& R, const std::vector<double>& y, const std::vector<double>& sy,
+                     const std::vector<double>& fixed) {
+  // Free parameters q map into p = (c1, c2, R1, R2); fixed ones (finite entries of `fixed`) stay.
+  std::vector<int> free;
+  Eigen::VectorXd base = paper_f_parameters();
+  for (int k = 0; k < 4; ++k) {
+    if (k < static_cast<int>(fixed.size()) && std::isfinite(fixed[k])) base(k) = fixed[k];
+    else free.push_back(k);
+  }
+  const int nf = static_cast<int>(free.size());
+  const auto expand = [free, base](const Eigen::VectorXd& q) {
+    Eigen::VectorXd p = base;
+    for (std::size_t i = 0; i < free.size(); ++i) p(free[i]) = q(static_cast<Eigen::Index>(i));
+    return p;
+  };
+  const FitModel model = [free, expand](double x, const Eigen::VectorXd& q, Eigen::VectorXd* dq, double* dx) {
+    const Eigen::VectorXd p = expand(q);
     if (dx) {  // df/dR, for errors in R (not used: R is exact)
       const double e1 = std::exp(-x / p(2)), e2 = std::exp(-x / p(3));
       *dx = (p(0) * e1 / p(2)) * (1 + p(1) * e2) - (1 - p(0) * e1) * p(1) * e2 / p(3);
     }
-    return f_of_R(x, p, dp);
+    Eigen::VectorXd g;
+    const double f = f_of_R(x, p, dq ? &g : nullptr);
+    if (dq)
+      for (std::size_t i = 0; i < free.size(); ++i) (*dq)(static_cast<Eigen::Index>(i)) = g(free[i]);
+    return f;
   };
   FitOptions opt;
-  opt.valid = [](const Eigen::VectorXd& p) { return p(2) > 1e-3 && p(3) > 1e-3 && p(2) < 1e3 && p(3) < 1e3; };
-  std::vector<Eigen::VectorXd> starts = {paper_f_parameters()};
+  opt.valid = [expand](const Eigen::VectorXd& q) {
+    const Eigen::VectorXd p = expand(q);
+    return p(2) > 1e-3 && p(3) > 1e-3 && p(2) < 1e3 && p(3) < 1e3;
+  };
+  std::vector<Eigen::VectorXd> starts;
+  const auto add_start = [&](const Eigen::VectorXd& p) {
+    Eigen::VectorXd q(nf);
+    for (int i = 0; i < nf; ++i) q(i) = p(free[i]);
+    starts.push_back(q);
+  };
+  add_start(paper_f_parameters());
   for (double c1 : {0.5, 1.5, 3.0})
     for (double c2 : {1.0, 3.5, 8.0})
       for (double R1 : {0.3, 0.9, 2.0})
         for (double R2 : {1.0, 3.0, 6.0}) {
           Eigen::VectorXd s(4);
           s << c1, c2, R1, R2;
-          starts.push_back(s);
+          add_start(s);
         }
   FitResult best;
   best.points = static_cast<int>(R.size());
-  best.dof = best.points - 4;
-  best.p = Eigen::VectorXd::Constant(4, std::numeric_limits<double>::quiet_NaN());
-  best.err = best.p;
-  best.cov = Eigen::MatrixXd::Constant(4, 4, std::numeric_limits<double>::quiet_NaN());
+  best.dof = best.points - nf;
   best.chi2 = std::numeric_limits<double>::infinity();
-  best.message = R.size() < 5 ? "f(R) needs at least 5 points (4 parameters), got " + std::to_string(R.size())
-                              : "no start converged";
-  if (R.size() >= 5)
+  best.message = static_cast<int>(R.size()) <= nf ? "f(R) needs at least " + std::to_string(nf + 1) + " points (" +
+                                                        std::to_string(nf) + " free parameters), got " +
+                                                        std::to_string(R.size())
+                                                  : "no start converged";
+  if (nf == 0) best.message = "every parameter is fixed: nothing to fit";
+  if (static_cast<int>(R.size()) > nf && nf > 0)
     for (const Eigen::VectorXd& s : starts) {
       FitResult r = fit_weighted(model, R, y, sy, {}, s, opt);
       if (!r.ok && r.message.find("point") != std::string::npos) {  // bad input: every start fails the same
         best.message = r.message;
         break;
       }
-      if (r.ok && r.chi2 < best.chi2 * (1 - 1e-12)) best = r;
+      if (!r.ok) continue;
+      // Prefer minima with both length scales inside their range (see below).
+      const bool in = interior(expand(r.p)), best_in = best.ok && interior(expand(best.p));
+      if ((in && !best_in) || (in == best_in && r.chi2 < best.chi2 * (1 - 1e-12))) best = r;
     }
-  best.model = "(1 - c1 exp(-R/R1)) (1 + c2 exp(-R/R2))";
-  best.names = {"c1", "c2", "R1", "R2"};
-  if (!best.ok) best.chi2 = std::numeric_limits<double>::quiet_NaN();
-  return best;
+  // Back to all four parameters; fixed ones have zero error and covariance.
+  FitResult out = best;
+  out.p = Eigen::VectorXd::Constant(4, std::numeric_limits<double>::quiet_NaN());
+  out.err = out.p;
+  out.cov = Eigen::MatrixXd::Constant(4, 4, std::numeric_limits<double>::quiet_NaN());
+  if (best.ok) {
+    out.p = expand(best.p);
+    out.cov = Eigen::MatrixXd::Zero(4, 4);
+    for (int i = 0; i < nf; ++i)
+      for (int j = 0; j < nf; ++j) out.cov(free[i], free[j]) = best.cov(i, j);
+    out.err = out.cov.diagonal().cwiseSqrt();
+  }
+  out.model = "(1 - c1 exp(-R/R1)) (1 + c2 exp(-R/R2))";
+  out.names = {"c1", "c2", "R1", "R2"};
+  for (int k = 0; k < 4; ++k)
+    if (std::find(free.begin(), free.end(), k) == free.end())
+      out.message += (out.message.empty() ? "" : "; ") + out.names[k] + " fixed at " + std::to_string(base(k));
+  // A length scale at the edge of the allowed range is not determined by the data (e.g. R2 when
+  // every R is small): say so rather than report its meaningless error.
+  for (int k = 2; out.ok && !interior(out.p) && k < 4; ++k)
+    if (out.p(k) > 0.99e3 || out.p(k) < 1.01e-3) {
+      out.ok = false;
+      out.message = out.names[k] + " = " + std::to_string(out.p(k)) +
+                    " at the edge of its range (1e-3, 1e3): not determined by these data (too narrow a range of R?"
+                    " fix it: segforce fit --fix " + out.names[k] + "=VALUE)";
+    }
+  if (!out.ok && !std::isfinite(out.chi2)) out.chi2 = std::numeric_limits<double>::quiet_NaN();
+  return out;
 }
 
 namespace {

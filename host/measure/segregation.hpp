@@ -29,8 +29,11 @@ Eigen::VectorXd paper_f_parameters();
 constexpr double kPaperPhi = 0.55;
 
 // Weighted fit of y = f(R) to points with standard errors sy (> 0). Several starts (the paper's
-// values and a grid over R1, R2); the lowest chi^2 wins. At least 5 points.
-FitResult fit_f_of_R(const std::vector<double>& R, const std::vector<double>& y, const std::vector<double>& sy);
+// values and a grid); the lowest chi^2 with R1, R2 inside (1e-3, 1e3) wins (a length scale at
+// that edge is not determined by the data: not ok). `fixed`: up to 4 values for (c1, c2, R1, R2),
+// NaN = free; fixed ones keep their value with zero error. Needs more points than free parameters.
+FitResult fit_f_of_R(const std::vector<double>& R, const std::vector<double>& y, const std::vector<double>& sy,
+                     const std::vector<double>& fixed = {});
 
 struct ValueError {
   double value = 0, error = 0;  // error 0: not known
