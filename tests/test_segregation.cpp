@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -119,6 +120,22 @@ TEST(FOfRFit, RecoversParametersWithHonestErrors) {
   EXPECT_NEAR(double(cover_Rmax) / n, kP68, band(kP68, n));
   // chi2/dof of 36 dof: mean 1, sd sqrt(2/36) = 0.24 per draw, 0.012 for the mean of 400
   EXPECT_NEAR(chi2_sum / n, 1.0, 0.05);
+}
+
+// A parameter held fixed keeps its value with zero error and covariance; the others are fitted.
+TEST(FOfRFit, FixedParameterStaysAndTheOthersAreFitted) {
+  const Eigen::VectorXd truth = segforce::paper_f_parameters();
+  std::mt19937_64 rng(7);
+  const Synthetic s = draw(rng, truth);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const segforce::FitResult f = segforce::fit_f_of_R(s.R, s.y, s.sy, {nan, nan, nan, truth(3)});
+  ASSERT_TRUE(f.ok) << f.message;
+  EXPECT_EQ(f.p(3), truth(3));
+  EXPECT_EQ(f.err(3), 0);
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(f.cov(3, k), 0);
+  EXPECT_EQ(f.dof, static_cast<int>(s.R.size()) - 3);
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(f.p(k), truth(k), 4 * f.err(k)) << k;
+  EXPECT_NE(f.message.find("R2 fixed"), std::string::npos) << f.message;
 }
 
 TEST(FOfRFit, RefusesTooFewPointsAndBadErrors) {
