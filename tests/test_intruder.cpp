@@ -65,7 +65,7 @@ double mean_of(const std::vector<double>& x) {
 // The tiny cell of the fast runs, with an [intruder] table.
 std::string tiny_case(const std::string& intruder, const std::string& output) {
   return "[run]\nsettle_time = 0.2\nshear_time = 0.3\nprogress = false\noutput = \"" + output +
-         "\"\n[bed]\nlength = 6\nwidth = 6\nheight = 10\nseed = 1\n[intruder]\n" + intruder;
+         "\"\n[bed]\nlength = 6\nwidth = 6\nheight = 10\nseed = 1\n[intruder]\nsettle_in_time = 0.1\n" + intruder;
 }
 
 struct IntruderRun {
@@ -84,14 +84,18 @@ IntruderRun run_case(const std::string& text, const std::string& name) {
   run.r = segforce::run_intruder(run.c, reader);
   run.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const IntruderResult& r = run.r;
-  std::printf("[intruder] %s: %s, %ld particles, %.2f s measured (%s), %ld samples, %.1f s wall; "
-              "(z_eq - z0)/d = %.4f +- %.4f (blocking %.4f), F/(m_i g) = %.3f +- %.3f, F/(phi rho g V) = %.3f +- %.3f, "
-              "phi = %.4f +- %.4f, Nc/Nn = %.3f +- %.3f, displacement %.3f d %s\n",
-              name.c_str(), r.mode.c_str(), r.particles, r.measured_time, r.stop_reason.c_str(), r.samples, run.wall,
-              (r.z_eq - r.z0) / run.c.shear.bed.d, r.z_eq_err / run.c.shear.bed.d,
-              r.z_eq_err_blocking / run.c.shear.bed.d, r.f_over_mg, r.f_over_mg_err, r.f_over_buoyancy,
-              r.f_over_buoyancy_err, r.phi, r.phi_err, r.contact_ratio, r.contact_ratio_err,
-              r.mean_displacement / run.c.shear.bed.d, r.classification.c_str());
+  const double d = run.c.shear.bed.d;
+  std::printf("[intruder] %s: %s, %ld particles (%ld removed), %.2f s settle-in, %.2f s measured (%s), %ld samples, "
+              "%.1f s wall; phi = %.4f +- %.4f, Nc/Nn = %.3f +- %.3f, slip %.4f +- %.4f m/s; ",
+              name.c_str(), r.mode.c_str(), r.particles, r.removed_spheres, r.settle_in_time, r.measured_time,
+              r.stop_reason.c_str(), r.samples, run.wall, r.phi, r.phi_err, r.contact_ratio, r.contact_ratio_err, r.slip,
+              r.slip_err);
+  if (run.c.tethered)
+    std::printf("(z_eq - z0)/d = %.4f +- %.4f (blocking %.4f), F/(m_i g) = %.3f +- %.3f, F/(phi rho g V) = %.3f +- %.3f\n",
+                (r.z_eq - r.z0) / d, r.z_eq_err / d, r.z_eq_err_blocking / d, r.f_over_mg, r.f_over_mg_err,
+                r.f_over_buoyancy, r.f_over_buoyancy_err);
+  else
+    std::printf("displacement %.3f d, %s\n", r.mean_displacement / d, r.classification.c_str());
   return run;
 }
 
@@ -199,7 +203,17 @@ TEST(IntruderJob, TetheredRunFinishesAndWritesResults) {
                           "f_over_mg", "f_over_mg_err", "f_over_buoyancy", "f_over_buoyancy_err", "phi", "phi_err",
                           "contact_ratio", "contact_ratio_err", "measured_time", "intruder_mass"})
     EXPECT_TRUE(res.contains(key)) << "results." << key << " missing";
-  EXPECT_FALSE(res.contains("classification"));  // untethered only
+  for (const char* key : {"classification", "mean_displacement"})  // untethered only
+    EXPECT_FALSE(res.contains(key)) << "results." << key << " written by a tethered run";
+  EXPECT_DOUBLE_EQ(res.value("settle_in_time", 0.0), r.settle_in_time);
+  // The settle-in (0.1 s here) runs before the first counted sample, a whole number of steps.
+  EXPECT_NEAR(r.settle_in_time, 0.1, run.c.shear.dt);
+  EXPECT_GE(r.removed_spheres, 1);
+  EXPECT_DOUBLE_EQ(res.value("removed_spheres", 0.0), static_cast<double>(r.removed_spheres));
+  // The lid height is recorded with every sample (the bed's drift against the fixed z0).
+  const std::vector<double> wall = read_dataset(out, "/intruder/wall_height");
+  ASSERT_EQ(static_cast<long>(wall.size()), r.samples);
+  EXPECT_NEAR(mean_of(wall), 2 * r.z0, 0.5 * d);
   EXPECT_EQ(res.value("mode", ""), "tethered");
   EXPECT_EQ(res.value("stop_reason", ""), "time limit");
   EXPECT_DOUBLE_EQ(res.value("f_over_mg", 0.0), r.f_over_mg);
@@ -292,6 +306,18 @@ TEST(IntruderCase, IntruderTooBigForTheHeightIsRefused) {
   EXPECT_FALSE(fs::exists(out + ".part"));
   CaseReader ok = CaseReader::from_string(text + "height = 12\n[intruder]\nsize_ratio = 4\n", "fits.toml");
   EXPECT_NO_THROW(segforce::read_intruder_case(ok));
+  // A bed set by its particle count: the message names bed.particles, the field the case set, not
+  // bed.height, which the case never mentions. 1550 spheres in 12 x 12 d make a bed ~10 d high (R = 4 needs 12 d).
+  std::string msg_n;
+  try {
+    CaseReader r = CaseReader::from_string(text + "particles = 1550\n[intruder]\nsize_ratio = 4\n", "count.toml");
+    segforce::read_intruder_case(r);
+  } catch (const CaseError& e) {
+    msg_n = e.what();
+  }
+  EXPECT_NE(msg_n.find("bed.particles"), std::string::npos) << msg_n;
+  EXPECT_EQ(msg_n.find("bed.height"), std::string::npos) << msg_n;
+  EXPECT_NE(msg_n.find("count.toml"), std::string::npos) << msg_n;
 }
 
 // 3. The untethered job on the tiny cell: the intruder is free, and its classification is the
@@ -310,6 +336,13 @@ TEST(IntruderJob, UntetheredClassificationFollowsMeanDisplacement) {
   EXPECT_EQ(j["status"], "finished");
   EXPECT_EQ(j["results"].value("mode", ""), "untethered");
   EXPECT_EQ(j["results"].value("classification", ""), r.classification);
+  // No force results without a spring: they would be k_sp (z - z0) + m g of a spring that is not there.
+  for (const char* key : {"z_eq", "z_eq_err", "z_eq_err_blocking", "force", "force_err", "f_over_mg", "f_over_mg_err",
+                          "f_over_buoyancy", "f_over_buoyancy_err"})
+    EXPECT_FALSE(j["results"].contains(key)) << "results." << key << " written by an untethered run";
+  EXPECT_FALSE(j["case"].contains("spring_constant"));
+  EXPECT_EQ(r.f_over_mg, 0);
+  EXPECT_EQ(r.force, 0);
   EXPECT_DOUBLE_EQ(j["results"].value("mean_displacement", 1e9), r.mean_displacement);
   EXPECT_EQ(r.stop_reason, "time limit");
   EXPECT_NEAR(r.measured_time, 0.5, run.c.shear.dt);
@@ -333,37 +366,78 @@ TEST(IntruderJob, UntetheredClassificationFollowsMeanDisplacement) {
 }
 
 // 4. Slow physics checks (minutes each): DISABLED_ by default; run with
-// --gtest_also_run_disabled_tests. The pre-shear (0.3 s loading + 0.5 s shear) reaches the
-// steady state of the small cells (test_shear.cpp); target_rel_error = 0 so that every run
-// measures for its whole measure_time (an error-based stop would bias the comparison).
-std::string physics_case(double R, double spring, double tau_s, long seed, double measure, const std::string& out) {
+// --gtest_also_run_disabled_tests. The R = 2 checks use a 10 x 8 x 14 d cell (~1,400 spheres):
+// in the 6 x 6 x 10 d cell of the fast runs R = 2 gave F/(m_i g) = 2.0 .. 2.9 with a tau_s
+// dependence beyond error, against 1.5 .. 2.0 within error in the larger cell. R = 1 did not
+// depend on the cell (2.16 +- 0.47 and 2.14 +- 0.51 in 6 x 6 x 10 d, 2.30 +- 0.60 in
+// 10 x 8 x 14 d, all at k_sp = 20 m_i g / d), so its check uses the cheap cell. The pre-shear is
+// 0.3 s loading + `shear` s of shear (steady for these cells); the settle-in is the default
+// 0.5 s; target_rel_error = 0 so that every run measures for its whole measure_time (an
+// error-based stop would bias the comparison). The code is deterministic, so `segforce run` of
+// the same case text gives the same numbers.
+struct Cell {
+  double length, width, height, shear;
+};
+constexpr Cell kSmallCell{6, 6, 10, 0.5};
+constexpr Cell kLargeCell{10, 8, 14, 0.6};
+
+std::string physics_case(const Cell& cell, double R, double spring, double tau_s, long seed, double measure,
+                         const std::string& out) {
   char buf[1024];
   std::snprintf(buf, sizeof buf,
-                "[run]\nsettle_time = 0.3\nshear_time = 0.5\nprogress = false\noutput = \"%s\"\n"
-                "[bed]\nlength = 6\nwidth = 6\nheight = 10\nseed = %ld\n[shear]\ntau_s = %g\n"
+                "[run]\nsettle_time = 0.3\nshear_time = %g\nprogress = false\noutput = \"%s\"\n"
+                "[bed]\nlength = %g\nwidth = %g\nheight = %g\nseed = %ld\n[shear]\ntau_s = %g\n"
                 "[intruder]\nsize_ratio = %g\nspring = %g\nmeasure_time = %g\ntarget_rel_error = 0\n",
-                out.c_str(), seed, tau_s, R, spring, measure);
+                cell.shear, out.c_str(), cell.length, cell.width, cell.height, seed, tau_s, R, spring, measure);
   return buf;
+}
+
+// F/(m_i g) from the stored z series with the first `skip` seconds dropped (the settle-in
+// check: a longer settle-in only delays the first counted sample, the dynamics are the same).
+double force_after(const std::string& out, const IntruderRun& run, double skip) {
+  const std::vector<double> t = read_dataset(out, "/intruder/time");
+  const std::vector<double> z = read_dataset(out, "/intruder/z");
+  double s = 0;
+  long n = 0;
+  for (std::size_t i = 0; i < z.size(); ++i)
+    if (t[i] > skip) s += z[i], ++n;
+  return run.c.spring * (s / n - run.r.z0) / run.c.shear.bed.d + 1;
 }
 
 // (a) R = 1, R_rho = 1: the intruder is a bed particle, whose time-averaged bed force is its
 // weight (stationary state: <dv_z/dt> = 0 for a bed sphere), so F / (m_i g) = 1 within 2
-// reported standard errors (a 95 % interval). The bed force on a d sphere fluctuates by many
-// times its weight (contact forces ~ P0 d^2 ~ 10 m_i g), so its mean converges slowly: 10 s of
-// measurement gave u = 0.92 m_i g; 40 s are needed for u < 0.5, which the test requires so
-// that the interval 1 +- 2 u separates F = m_i g from no support (F = 0) and from the ~2 m_i g
-// that R = 2 reaches in this cell (the runs below).
+// standard errors (a 95 % interval) of the inverse-variance mean of two independent runs
+// (seeds 3 and 11, 20 s each). The bed force on a d sphere fluctuates by many times its weight
+// (the z series is correlated over ~0.3 s, Zhang's A ~ 300 at 1 ms samples), so its mean
+// converges slowly: 20 s give u ~ 0.5 .. 0.65 each; the test requires u < 0.5 for the
+// combination so that 1 +- 2 u excludes no support (F = 0) and twice the weight. The settle-in
+// must not matter: dropping another 1 s of samples moves each F by less than its standard error.
+// Status (see docs/physics.md): this test fails at present, F / (m_i g) = 1.96 +- 0.40.
 TEST(IntruderPhysics, DISABLED_BedParticleFeelsItsWeight) {
-  const std::string out = temp_output("segforce_test_intruder_r1.h5");
-  IntruderRun run = run_case(physics_case(1, 20, 0.02, 3, 40, out), "r1.toml");
-  EXPECT_NEAR(run.r.f_over_mg, 1.0, 2 * run.r.f_over_mg_err);
-  EXPECT_LT(run.r.f_over_mg_err, 0.5) << "too short to resolve F = m_i g";
-  fs::remove(out);
+  double sum_w = 0, sum_wf = 0;
+  for (long seed : {3L, 11L}) {
+    const std::string out = temp_output(("segforce_test_intruder_r1_" + std::to_string(seed) + ".h5").c_str());
+    IntruderRun run = run_case(physics_case(kSmallCell, 1, 20, 0.02, seed, 20, out), "r1.toml");
+    const double later = force_after(out, run, 1.0);
+    std::printf("[intruder] r1 seed %ld: F/(m_i g) = %.3f +- %.3f; without the first 1 s of samples %.3f\n", seed,
+                run.r.f_over_mg, run.r.f_over_mg_err, later);
+    EXPECT_NEAR(later, run.r.f_over_mg, run.r.f_over_mg_err) << "seed " << seed;
+    const double w = 1 / (run.r.f_over_mg_err * run.r.f_over_mg_err);
+    sum_w += w;
+    sum_wf += w * run.r.f_over_mg;
+    fs::remove(out);
+  }
+  const double f = sum_wf / sum_w, u = 1 / std::sqrt(sum_w);
+  std::printf("[intruder] r1 combined: F/(m_i g) = %.3f +- %.3f\n", f, u);
+  EXPECT_NEAR(f, 1.0, 2 * u);
+  EXPECT_LT(u, 0.5) << "too short to resolve F = m_i g";
 }
 
 // (b) The measured force is a property of the bed, not of the probe or the stabilisation: with
 // k_sp 10 vs 40 m_i g / d, and with tau_s 0.01 vs 0.04 s, F / (m_i g) of R = 2 agrees within 2
-// combined standard errors, 2 sqrt(u1^2 + u2^2) (independent runs: different seeds).
+// combined standard errors, 2 sqrt(u1^2 + u2^2) (independent runs: different trajectories).
+// Measured (8 s each, ~6 min of one core per run): k_sp 1.457 +- 0.413 vs 2.341 +- 0.329
+// (1.7 combined errors); tau_s 1.490 +- 0.278 vs 1.995 +- 0.442 (1.0).
 void expect_same_force(const IntruderRun& a, const IntruderRun& b, const char* what) {
   const double u = std::hypot(a.r.f_over_mg_err, b.r.f_over_mg_err);
   EXPECT_NEAR(a.r.f_over_mg, b.r.f_over_mg, 2 * u) << what;
@@ -374,8 +448,8 @@ void expect_same_force(const IntruderRun& a, const IntruderRun& b, const char* w
 TEST(IntruderPhysics, DISABLED_ForceIndependentOfSpring) {
   const std::string o1 = temp_output("segforce_test_intruder_k10.h5");
   const std::string o2 = temp_output("segforce_test_intruder_k40.h5");
-  const IntruderRun a = run_case(physics_case(2, 10, 0.02, 5, 10, o1), "k10.toml");
-  const IntruderRun b = run_case(physics_case(2, 40, 0.02, 6, 10, o2), "k40.toml");
+  const IntruderRun a = run_case(physics_case(kLargeCell, 2, 10, 0.02, 5, 8, o1), "k10.toml");
+  const IntruderRun b = run_case(physics_case(kLargeCell, 2, 40, 0.02, 5, 8, o2), "k40.toml");
   expect_same_force(a, b, "k_sp = 10 vs 40 m_i g/d");
   fs::remove(o1);
   fs::remove(o2);
@@ -384,8 +458,8 @@ TEST(IntruderPhysics, DISABLED_ForceIndependentOfSpring) {
 TEST(IntruderPhysics, DISABLED_ForceIndependentOfStabilisingTime) {
   const std::string o1 = temp_output("segforce_test_intruder_tau1.h5");
   const std::string o2 = temp_output("segforce_test_intruder_tau4.h5");
-  const IntruderRun a = run_case(physics_case(2, 20, 0.01, 7, 10, o1), "tau01.toml");
-  const IntruderRun b = run_case(physics_case(2, 20, 0.04, 8, 10, o2), "tau04.toml");
+  const IntruderRun a = run_case(physics_case(kLargeCell, 2, 20, 0.01, 5, 8, o1), "tau01.toml");
+  const IntruderRun b = run_case(physics_case(kLargeCell, 2, 20, 0.04, 5, 8, o2), "tau04.toml");
   expect_same_force(a, b, "tau_s = 0.01 vs 0.04 s");
   fs::remove(o1);
   fs::remove(o2);
