@@ -32,6 +32,7 @@ case "$cmd" in
     scripts/setup.sh --cuda --no-apt --from-bundle "$bundle"
     prefix_root=${SEGFORCE_CACHE:-$HOME/.cache/segforce}/bundle-root/usr
     cmake --preset cuda -DCMAKE_PREFIX_PATH="$prefix_root" -DCMAKE_POLICY_VERSION_MINIMUM=3.5 \
+      -DCMAKE_CXX_COMPILER="$(scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper" \
       -DGTest_DIR="$prefix_root/lib/x86_64-linux-gnu/cmake/GTest"
     cmake --build build/cuda -j "$SEGFORCE_JOBS"
     ;;
