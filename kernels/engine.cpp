@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <functional>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
@@ -330,6 +331,197 @@ std::vector<Vec3> Engine::tethered_position() const {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   for (auto& v : r) out.push_back(v[3] > 0 ? Vec3(v[0] / v[3], v[1] / v[3], v[2] / v[3]) : Vec3(nan, nan, nan));
   return out;
+}
+
+namespace {
+
+template <class V>
+auto to_host(const V& v) {
+  return Kokkos::create_mirror_view_and_copy(HostSpace(), v);
+}
+
+// Host arrays in gid order from a device array in the current order (map: gid -> index).
+template <class H, class M>
+void gather3(const H& h, const M& map, std::vector<double>& out) {
+  const index_t n = static_cast<index_t>(map.extent(0));
+  out.resize(3 * static_cast<std::size_t>(n));
+  for (index_t g = 0; g < n; ++g)
+    for (int a = 0; a < 3; ++a) out[3 * g + a] = h(map(g), a);
+}
+template <class T, class H, class M>
+void gather1(const H& h, const M& map, std::vector<T>& out) {
+  const index_t n = static_cast<index_t>(map.extent(0));
+  out.resize(n);
+  for (index_t g = 0; g < n; ++g) out[g] = h(map(g));
+}
+
+template <class V, class T>
+void upload1(const V& dst, const std::vector<T>& src) {
+  auto h = Kokkos::create_mirror_view(dst);
+  for (std::size_t i = 0; i < src.size(); ++i) h(i) = src[i];
+  Kokkos::deep_copy(dst, h);
+}
+void upload3(const Vec3View& dst, const std::vector<double>& src) {
+  auto h = Kokkos::create_mirror_view(dst);
+  for (std::size_t i = 0; i < src.size() / 3; ++i)
+    for (int a = 0; a < 3; ++a) h(i, a) = src[3 * i + a];
+  Kokkos::deep_copy(dst, h);
+}
+
+bool nonzero_bits(double a, double b, double c) {
+  std::uint64_t u[3];
+  std::memcpy(&u[0], &a, 8);
+  std::memcpy(&u[1], &b, 8);
+  std::memcpy(&u[2], &c, 8);
+  return (u[0] | u[1] | u[2]) != 0;
+}
+
+}  // namespace
+
+std::vector<ParticleSpec> particles_of(const EngineState& st, index_t s) {
+  std::vector<ParticleSpec> out;
+  for (std::size_t g = 0; g < st.particles(); ++g) {
+    if (st.system[g] != s) continue;
+    ParticleSpec p;
+    p.x = Vec3(st.x[3 * g], st.x[3 * g + 1], st.x[3 * g + 2]);
+    p.v = Vec3(st.v[3 * g], st.v[3 * g + 1], st.v[3 * g + 2]);
+    p.w = Vec3(st.w[3 * g], st.w[3 * g + 1], st.w[3 * g + 2]);
+    const double r = st.radius[g];
+    p.radius = r;
+    p.density = st.mass[g] / (4.0 / 3.0 * M_PI * r * r * r);
+    p.material = st.material[g];
+    p.mobility = static_cast<Mobility>(st.mobility[g]);
+    p.flags = st.flags[g];
+    out.push_back(p);
+  }
+  return out;
+}
+
+EngineState Engine::save() const {
+  EngineState st;
+  st.step = step_;
+  st.rebuilds = rebuilds_;
+  const auto map = to_host(index_of_gid_);
+  gather3(to_host(state_.x), map, st.x);
+  gather3(to_host(state_.v), map, st.v);
+  gather3(to_host(state_.w), map, st.w);
+  gather3(to_host(state_.f), map, st.f);
+  gather3(to_host(state_.t), map, st.t);
+  gather3(to_host(bins_.x_build), map, st.x_build);
+  gather1(to_host(state_.radius), map, st.radius);
+  gather1(to_host(state_.mass), map, st.mass);
+  gather1(to_host(state_.inertia), map, st.inertia);
+  gather1(to_host(state_.material), map, st.material);
+  gather1(to_host(state_.mobility), map, st.mobility);
+  gather1(to_host(state_.flags), map, st.flags);
+  gather1(to_host(state_.system), map, st.system);
+  const auto gid = to_host(state_.gid);
+  const auto offset = to_host(list_.offset);
+  const auto idx = to_host(list_.idx);
+  const auto xi = to_host(list_.xi);
+  for (index_t g = 0; g < state_.size(); ++g) {
+    const index_t i = map(g);
+    for (slot_t k = offset(i); k < offset(i + 1); ++k) {
+      if (!nonzero_bits(xi(k, 0), xi(k, 1), xi(k, 2))) continue;
+      st.spring_pairs.push_back(g);
+      st.spring_pairs.push_back(gid(idx(k)));
+      for (int a = 0; a < 3; ++a) st.springs.push_back(xi(k, a));
+    }
+  }
+  st.controls = controls_host_;
+  return st;
+}
+
+void Engine::restore(const EngineState& st) {
+  const index_t n = state_.size();
+  const std::size_t un = static_cast<std::size_t>(n);
+  auto refuse = [&](const std::string& why) {
+    throw std::invalid_argument("Engine::restore: the saved state does not fit this engine: " + why);
+  };
+  if (st.particles() != un) refuse(std::to_string(st.particles()) + " particles saved, " + std::to_string(n) + " here");
+  for (const auto* v : {&st.x, &st.v, &st.w, &st.f, &st.t, &st.x_build})
+    if (v->size() != 3 * un) refuse("a vector array does not hold 3 values per particle");
+  if (st.mass.size() != un || st.inertia.size() != un || st.material.size() != un || st.mobility.size() != un ||
+      st.flags.size() != un || st.system.size() != un)
+    refuse("a particle array has the wrong length");
+  if (st.spring_pairs.size() % 2 != 0 || st.springs.size() != 3 * (st.spring_pairs.size() / 2))
+    refuse("spring pairs and springs differ in length");
+  if (st.controls.size() != controls_host_.size())
+    refuse(std::to_string(st.controls.size()) + " systems saved, " + std::to_string(nsystems()) + " here");
+  {
+    const auto map = to_host(index_of_gid_);
+    const auto sys = to_host(state_.system);
+    const auto mob = to_host(state_.mobility);
+    const auto rad = to_host(state_.radius);
+    for (index_t g = 0; g < n; ++g) {
+      const index_t i = map(g);
+      if (sys(i) != st.system[g] || mob(i) != st.mobility[g] || rad(i) != st.radius[g])
+        refuse("particle gid " + std::to_string(g) + " differs in system, mobility or radius");
+    }
+  }
+  // 1. Every array in gid order (index = gid), positions at the last rebuild for now.
+  upload3(state_.x, st.x_build);
+  upload3(state_.v, st.v);
+  upload3(state_.w, st.w);
+  upload3(state_.f, st.f);
+  upload3(state_.t, st.t);
+  upload1(state_.radius, st.radius);
+  upload1(state_.mass, st.mass);
+  upload1(state_.inertia, st.inertia);
+  upload1(state_.material, st.material);
+  upload1(state_.mobility, st.mobility);
+  upload1(state_.flags, st.flags);
+  upload1(state_.system, st.system);
+  {
+    std::vector<gid_t> identity(un);
+    for (std::size_t g = 0; g < un; ++g) identity[g] = static_cast<gid_t>(g);
+    upload1(state_.gid, identity);
+  }
+  // 2. The saved springs as a neighbour list in this order (partner index = partner gid).
+  const std::size_t pairs = st.spring_pairs.size() / 2;
+  NeighborList saved;
+  saved.offset = SlotView("segforce::NeighborList::offset", n + 1);
+  saved.idx = IndexView("segforce::NeighborList::idx", pairs);
+  saved.xi = Vec3View("segforce::NeighborList::xi", pairs);
+  saved.slots = static_cast<slot_t>(pairs);
+  {
+    auto off = Kokkos::create_mirror_view(saved.offset);
+    auto idx = Kokkos::create_mirror_view(saved.idx);
+    for (index_t g = 0; g <= n; ++g) off(g) = 0;
+    for (std::size_t p = 0; p < pairs; ++p) {
+      const gid_t i = st.spring_pairs[2 * p], j = st.spring_pairs[2 * p + 1];
+      if (i < 0 || i >= n || j < 0 || j >= n || (p > 0 && (i < st.spring_pairs[2 * p - 2] ||
+                                                            (i == st.spring_pairs[2 * p - 2] && j <= st.spring_pairs[2 * p - 1]))))
+        refuse("spring pairs are not ascending gid pairs of this engine's particles");
+      ++off(i + 1);
+      idx(p) = static_cast<index_t>(j);
+    }
+    for (index_t g = 0; g < n; ++g) off(g + 1) += off(g);
+    Kokkos::deep_copy(saved.offset, off);
+    Kokkos::deep_copy(saved.idx, idx);
+    upload3(saved.xi, st.springs);
+  }
+  // 3. The rebuild of the interrupted run, redone: the sort by the cells of the rebuild positions
+  // and the list built from them are those of that rebuild; the springs carry over from `saved`.
+  list_ = saved;
+  rebuild();
+  // 4. The current positions, in the new order.
+  {
+    const auto gid = to_host(state_.gid);
+    auto x = Kokkos::create_mirror_view(state_.x);
+    for (index_t i = 0; i < n; ++i)
+      for (int a = 0; a < 3; ++a) x(i, a) = st.x[3 * gid(i) + a];
+    Kokkos::deep_copy(state_.x, x);
+  }
+  step_ = st.step;
+  rebuilds_ = st.rebuilds;
+  controls_host_ = st.controls;
+  push_controls();
+  // Every saved spring must have found its slot again (it does when x_build is the state's own).
+  const EngineState check = save();
+  if (check.spring_pairs != st.spring_pairs ||
+      (!st.springs.empty() && std::memcmp(check.springs.data(), st.springs.data(), st.springs.size() * sizeof(double)) != 0))
+    refuse("the saved springs do not match the neighbour list rebuilt from the saved rebuild positions");
 }
 
 std::size_t Engine::device_bytes() const {

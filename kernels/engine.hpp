@@ -38,6 +38,29 @@ struct SystemSpec {
   std::vector<ParticleSpec> particles;
 };
 
+// The engine's whole dynamic state on the host, in gid order (entry g is the particle of gid g):
+// what a checkpoint holds. Restored into an engine built from the same particles, the run goes on
+// bitwise as if it had never stopped (Engine::restore says how).
+struct EngineState {
+  long step = 0, rebuilds = 0;
+  std::vector<double> x, v, w, f, t;  // 3 per particle: m, m/s, rad/s, N (last forces), N m
+  std::vector<double> x_build;        // 3 per particle: positions at the last neighbour rebuild, m
+  std::vector<double> radius, mass, inertia;  // m, kg, kg m^2
+  std::vector<std::uint8_t> material, mobility, flags;
+  std::vector<index_t> system;
+  // The contact history: every neighbour slot whose tangential spring is not +0.0 (bit pattern),
+  // as the gid pair (i, j), ascending, and i's copy of the spring (m, 3 per pair). A slot left
+  // out holds +0.0, which is what the rebuild gives a slot without history.
+  std::vector<gid_t> spring_pairs;  // 2 per pair
+  std::vector<double> springs;      // 3 per pair
+  std::vector<SystemControl> controls;  // per system
+  std::size_t particles() const { return radius.size(); }
+};
+
+// The particles of system `s` of a saved state as specs (gid order), to rebuild an engine with
+// exactly these particles; the density is recovered from mass and radius.
+std::vector<ParticleSpec> particles_of(const EngineState& state, index_t s);
+
 // Per-system diagnostics (one reduction pass).
 struct Diagnostics {
   double kinetic_translational = 0;  // J, mobile particles
@@ -76,6 +99,16 @@ class Engine {
   std::string check(const std::vector<Diagnostics>& d) const;
 
   void force_rebuild() { rebuild(); }
+
+  // Host copy of the whole dynamic state (device-to-host copies of every array; for checkpoints).
+  EngineState save() const;
+  // Continues from a saved state. The engine must hold the same particles (built from the same
+  // systems, or from particles_of the state): same count, systems, radii and mobilities, else
+  // std::invalid_argument. The neighbour list is rebuilt from the saved positions of the last
+  // rebuild, which gives the sorted order and list of the interrupted run exactly, and carries
+  // the saved springs over; then the current positions are put in. Step and rebuild counters,
+  // forces and controls are the saved ones, so the next step() is the one the run would have made.
+  void restore(const EngineState& state);
 
   // Adds this instant's z-profile slab sums (kernels/profiles.hpp) into acc (S x nslab x NCOL).
   void accumulate_profiles(const Kokkos::View<ProfileSpec*, MemSpace>& spec, const ProfileView& acc) const {

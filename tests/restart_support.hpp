@@ -1,0 +1,53 @@
+#pragma once
+// Bitwise comparison of saved engine states, shared by the restart tests.
+#include "kernels/engine.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <string>
+#include <vector>
+
+namespace segforce::test {
+
+// Index of the first element whose bits differ, or -1 when the arrays are identical.
+template <class T>
+long first_difference(const std::vector<T>& a, const std::vector<T>& b) {
+  if (a.size() != b.size()) return 0;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (std::memcmp(&a[i], &b[i], sizeof(T)) != 0) return static_cast<long>(i);
+  return -1;
+}
+
+// Every array of two saved states, bit for bit; failures name the array and the first entry.
+inline ::testing::AssertionResult same_bits(const EngineState& a, const EngineState& b) {
+  std::string diff;
+  auto check = [&](const char* name, const auto& x, const auto& y) {
+    const long k = first_difference(x, y);
+    if (k >= 0)
+      diff += std::string(" ") + name + " (sizes " + std::to_string(x.size()) + ", " + std::to_string(y.size()) +
+              ", first difference at " + std::to_string(k) + ")";
+  };
+  if (a.step != b.step) diff += " step " + std::to_string(a.step) + " vs " + std::to_string(b.step);
+  if (a.rebuilds != b.rebuilds) diff += " rebuilds " + std::to_string(a.rebuilds) + " vs " + std::to_string(b.rebuilds);
+  check("x", a.x, b.x);
+  check("v", a.v, b.v);
+  check("w", a.w, b.w);
+  check("f", a.f, b.f);
+  check("t", a.t, b.t);
+  check("x_build", a.x_build, b.x_build);
+  check("radius", a.radius, b.radius);
+  check("mass", a.mass, b.mass);
+  check("inertia", a.inertia, b.inertia);
+  check("material", a.material, b.material);
+  check("mobility", a.mobility, b.mobility);
+  check("flags", a.flags, b.flags);
+  check("system", a.system, b.system);
+  check("spring_pairs", a.spring_pairs, b.spring_pairs);
+  check("springs", a.springs, b.springs);
+  check("controls", a.controls, b.controls);
+  if (diff.empty()) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << "states differ:" << diff;
+}
+
+}  // namespace segforce::test
