@@ -3,6 +3,7 @@
 // launches. It owns the device state and knows nothing of files or cases; the host side
 // (host/) builds the systems, sets the controls between steps and reads reductions.
 #include "kernels/contact_forces.hpp"
+#include "kernels/contact_network.hpp"
 #include "kernels/integrate.hpp"
 #include "kernels/neighbors.hpp"
 #include "kernels/profiles.hpp"
@@ -112,7 +113,12 @@ class Engine {
 
   // Adds this instant's z-profile slab sums (kernels/profiles.hpp) into acc (S x nslab x NCOL).
   void accumulate_profiles(const Kokkos::View<ProfileSpec*, MemSpace>& spec, const ProfileView& acc) const {
-    segforce::accumulate_profiles(state_, list_, geom_, force_params_, spec, acc);
+    segforce::accumulate_profiles(state_, list_, geom_, force_params_, spec, acc, all_plan_, index_of_gid_);
+  }
+
+  // Touching partners per particle and, with `pairs`, the touching pairs with their normal forces.
+  ContactNetwork contact_network(bool pairs) const {
+    return segforce::contact_network(state_, list_, geom_, force_params_, index_of_gid_, pairs);
   }
 
   const ParticleState& state() const { return state_; }

@@ -87,6 +87,7 @@ struct PairForce {
   Vec3 force;   // on i
   Vec3 torque;  // on i
   double delta = 0;
+  double normal = 0;  // N, the normal force along n (positive: pushes i away from j)
   bool touching = false;
 };
 
@@ -149,6 +150,7 @@ KOKKOS_INLINE_FUNCTION PairForce hertz_mindlin(const PairConstants& c, const Pai
   } else {
     ft -= gamma_t * vt;
   }
+  out.normal = fn;
   out.force = fn * n + ft;
   out.torque = -ci * cross(n, ft);
   return out;

@@ -2,9 +2,12 @@
 // Profiles in z: per system, slabs of equal height between z0 and z0 + nslab dz. Each slab sums
 // mass, momentum, the kinetic tensor sum m v v, the solid volume (each sphere's exact volume
 // inside the slab) and the contact virial (each contact's dx (x) f split half to each sphere,
-// binned at the sphere's centre). Measurement only: slab sums use atomics, so their last bits
-// may vary between runs; the trajectory never depends on them.
+// binned at the sphere's centre). The sums are bitwise reproducible, as the other reductions
+// (kernels/reductions.hpp): particles are visited in gid order in the chunks of a ReductionPlan,
+// each chunk summed serially into its own slab row, then the chunks of a system summed in order.
+// So profiles, like the trajectory, depend neither on the thread count nor on a restart.
 #include "kernels/contact_forces.hpp"
+#include "kernels/reductions.hpp"
 
 #include <vector>
 
@@ -31,10 +34,11 @@ using ProfileView = Kokkos::View<double***, MemSpace>;  // (system, slab, column
 // Its host mirror (spelled through create_mirror_view: View::HostMirror is gone in Kokkos 5).
 using ProfileHostView = decltype(Kokkos::create_mirror_view(ProfileView()));
 
-// Adds this instant's slab sums of mobile particles into `acc` (S x nslab x NCOL).
+// Adds this instant's slab sums of mobile particles into `acc` (S x nslab x NCOL). `plan` covers
+// every particle of each system (the engine's), `index_of_gid` maps gids to indices.
 void accumulate_profiles(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                          const ForceParams& params, const Kokkos::View<ProfileSpec*, MemSpace>& spec,
-                         const ProfileView& acc);
+                         const ProfileView& acc, const ReductionPlan& plan, const IndexView& index_of_gid);
 
 // Volume of a sphere (centre zc, radius r) between the planes z = a and z = b.
 KOKKOS_INLINE_FUNCTION double sphere_slab_volume(double zc, double r, double a, double b) {

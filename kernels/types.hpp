@@ -49,7 +49,8 @@ enum Mobility : std::uint8_t { MOBILE = 0, FROZEN = 1, RIGID = 2 };
 enum ParticleFlag : std::uint8_t {
   FLAG_NONE = 0,
   FLAG_TETHERED = 1,    // vertical spring to the system's tether height
-  FLAG_NO_STABILISE = 2 // exempt from the stabilising force
+  FLAG_NO_STABILISE = 2, // exempt from the stabilising force
+  FLAG_INTRUDER = 4      // the intruder (marks it in output; no effect on the dynamics)
 };
 
 template <class T>

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cstring>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -48,6 +49,56 @@ inline ::testing::AssertionResult same_bits(const EngineState& a, const EngineSt
   check("controls", a.controls, b.controls);
   if (diff.empty()) return ::testing::AssertionSuccess();
   return ::testing::AssertionFailure() << "states differ:" << diff;
+}
+
+}  // namespace segforce::test
+
+#include "host/io/h5.hpp"
+
+namespace segforce::test {
+
+// Every dataset under `group` (recursively) and every attribute of the groups in `attr_groups`
+// of two result files, bit for bit. Root attributes (wall time, host, ...) are not compared.
+inline ::testing::AssertionResult same_results(const std::string& a, const std::string& b,
+                                               const std::vector<std::string>& groups,
+                                               const std::vector<std::string>& attr_groups) {
+  H5Input fa(a), fb(b);
+  std::string diff;
+  long compared = 0;
+  std::function<void(const std::string&)> walk = [&](const std::string& g) {
+    const auto ma = fa.members(g), mb = fb.members(g);
+    if (ma != mb) diff += " members of " + g + " differ;";
+    for (const auto& m : ma) {
+      const std::string path = (g == "/" ? "" : g) + "/" + m;
+      if (fa.is_group(path)) {
+        walk(path);
+        continue;
+      }
+      if (!fb.exists(path)) continue;
+      ++compared;
+      const long k = first_difference(fa.doubles(path), fb.doubles(path));
+      if (k >= 0) diff += " " + path + " (first difference at " + std::to_string(k) + ");";
+    }
+  };
+  for (const auto& g : groups)
+    if (fa.exists(g) || fb.exists(g)) walk(g);
+  for (const auto& g : attr_groups) {
+    const auto na = fa.attr_names(g), nb = fb.attr_names(g);
+    if (na != nb) diff += " attributes of " + g + " differ;";
+    for (const auto& n : na) {
+      if (!fb.exists(g)) break;
+      ++compared;
+      if (fa.attr_is_string(g, n)) {
+        if (fa.attr_string(g, n) != fb.attr_string(g, n)) diff += " " + g + "@" + n + ";";
+      } else {
+        const double x = fa.attr_double(g, n), y = fb.attr_double(g, n);
+        if (std::memcmp(&x, &y, sizeof x) != 0) diff += " " + g + "@" + n + ";";
+      }
+    }
+  }
+  if (compared == 0) return ::testing::AssertionFailure() << "nothing compared";
+  if (diff.empty()) return ::testing::AssertionSuccess() << compared << " objects identical";
+  return ::testing::AssertionFailure() << "results differ:" << diff;
 }
 
 }  // namespace segforce::test

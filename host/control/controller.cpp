@@ -17,6 +17,33 @@ void Controller::update(Engine& e, double dt_to_next) {
   e.push_controls();
 }
 
+std::vector<double> Controller::state() const {
+  std::vector<double> out;
+  for (const auto& t : terms_) {
+    const auto s = t.second->state();
+    out.insert(out.end(), s.begin(), s.end());
+  }
+  return out;
+}
+
+void Controller::set_state(const std::vector<double>& s) {
+  std::size_t k = 0;
+  for (auto& t : terms_) {
+    const std::size_t n = t.second->state().size();
+    if (k + n > s.size()) throw std::invalid_argument("Controller::set_state: too few values for " + t.second->name());
+    t.second->set_state(std::vector<double>(s.begin() + k, s.begin() + k + n));
+    k += n;
+  }
+  if (k != s.size()) throw std::invalid_argument("Controller::set_state: more values than the terms hold");
+}
+
+void ServoWallTerm::set_state(const std::vector<double>& s) {
+  if (s.size() != 3) throw std::invalid_argument("servo_wall: state must be (height, velocity, force)");
+  z_ = s[0];
+  vz_ = s[1];
+  f_ = s[2];
+}
+
 void ServoWallTerm::update(index_t s, const ControlInputs& in, SystemControl& c) {
   // The device moved the wall by the velocity set at the last update over the last interval;
   // advance the host's copy of its height the same way, then set the velocity for the next.

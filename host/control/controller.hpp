@@ -6,6 +6,7 @@
 #include "kernels/engine.hpp"
 
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -25,6 +26,11 @@ class ControlTerm {
   virtual bool needs_rigid_force() const { return false; }
   // Update the control of system s from the inputs (called every controller update).
   virtual void update(index_t s, const ControlInputs& in, SystemControl& c) = 0;
+  // The term's own state between updates (for checkpoints); empty for terms that have none.
+  virtual std::vector<double> state() const { return {}; }
+  virtual void set_state(const std::vector<double>& s) {
+    if (!s.empty()) throw std::invalid_argument(name() + ": this control term has no state to restore");
+  }
 };
 
 class Controller {
@@ -33,6 +39,9 @@ class Controller {
   // Runs every term, then pushes the controls to the device (a few scalars per system).
   void update(Engine& e, double dt_to_next);
   const std::vector<std::pair<index_t, std::unique_ptr<ControlTerm>>>& terms() const { return terms_; }
+  // Every term's state, in term order, end to end; set_state splits it by the terms' sizes.
+  std::vector<double> state() const;
+  void set_state(const std::vector<double>& s);
 
  private:
   std::vector<std::pair<index_t, std::unique_ptr<ControlTerm>>> terms_;
@@ -88,6 +97,8 @@ class ServoWallTerm : public ControlTerm {
   std::string name() const override { return "servo_wall"; }
   bool needs_rigid_force() const override { return true; }
   void update(index_t s, const ControlInputs& in, SystemControl& c) override;
+  std::vector<double> state() const override { return {z_, vz_, f_}; }
+  void set_state(const std::vector<double>& s) override;
   double height() const { return z_; }
   double velocity() const { return vz_; }
   double last_force() const { return f_; }

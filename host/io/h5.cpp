@@ -103,10 +103,11 @@ void H5Output::fail(const std::string& what) const {
 }
 
 hid_t H5Output::group(const std::string& path) {
-  if (path == "/" || path.empty()) return H5Gopen2(file_, "/", H5P_DEFAULT);
-  if (H5Lexists(file_, path.c_str(), H5P_DEFAULT) > 0) return H5Gopen2(file_, path.c_str(), H5P_DEFAULT);
+  // An existing object may be a group or a dataset (attributes go on both).
+  if (path == "/" || path.empty()) return H5Oopen(file_, "/", H5P_DEFAULT);
+  if (H5Lexists(file_, path.c_str(), H5P_DEFAULT) > 0) return H5Oopen(file_, path.c_str(), H5P_DEFAULT);
   const std::string parent = parent_of(path);
-  if (parent != "/") H5Gclose(group(parent));
+  if (parent != "/") H5Oclose(group(parent));
   hid_t g = H5Gcreate2(file_, path.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
   if (g < 0) fail("creating group " + path);
   return g;
@@ -125,7 +126,7 @@ void H5Output::attr(const std::string& grp, const std::string& name, const std::
   if (a >= 0) H5Aclose(a);
   H5Sclose(space);
   H5Tclose(type);
-  H5Gclose(g);
+  H5Oclose(g);
   if (st < 0) fail("attribute " + grp + "@" + name);
 }
 
@@ -139,7 +140,7 @@ void H5Output::scalar_attr(const std::string& grp, const std::string& name, hid_
   const herr_t st = a < 0 ? -1 : H5Awrite(a, mem_type, value);
   if (a >= 0) H5Aclose(a);
   H5Sclose(space);
-  H5Gclose(g);
+  H5Oclose(g);
   if (st < 0) fail("attribute " + grp + "@" + name);
 }
 
@@ -156,7 +157,7 @@ void H5Output::write(const std::string& path, hid_t type, const void* data, std:
                      const std::string& unit) {
   errno = 0;
   const std::string parent = parent_of(path);
-  if (parent != "/") H5Gclose(group(parent));
+  if (parent != "/") H5Oclose(group(parent));
   hsize_t dims[2] = {cols ? n / cols : 0, cols};
   hid_t space = H5Screate_simple(cols > 1 ? 2 : 1, dims, nullptr);
   hid_t d = H5Dcreate2(file_, path.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
@@ -192,7 +193,7 @@ void H5Output::append(const std::string& path, double value, const std::string& 
     d = H5Dopen2(file_, path.c_str(), H5P_DEFAULT);
   } else {
     const std::string parent = parent_of(path);
-    if (parent != "/") H5Gclose(group(parent));
+    if (parent != "/") H5Oclose(group(parent));
     hsize_t dims[1] = {0}, maxdims[1] = {H5S_UNLIMITED}, chunk[1] = {1024};
     hid_t space = H5Screate_simple(1, dims, maxdims);
     hid_t plist = H5Pcreate(H5P_DATASET_CREATE);
@@ -276,6 +277,12 @@ herr_t collect_attr(hid_t, const char* name, const H5A_info_t*, void* data) {
 }
 }  // namespace
 
+bool H5Input::is_group(const std::string& path) const {
+  if (!exists(path)) return false;
+  H5O_info_t info;
+  return H5Oget_info_by_name(file_, path.c_str(), &info, H5P_DEFAULT) >= 0 && info.type == H5O_TYPE_GROUP;
+}
+
 std::vector<std::string> H5Input::members(const std::string& group) const {
   std::vector<std::string> out;
   if (!exists(group)) return out;
@@ -283,7 +290,7 @@ std::vector<std::string> H5Input::members(const std::string& group) const {
   if (g < 0) fail(group + " is not a group");
   hsize_t idx = 0;
   H5Literate(g, H5_INDEX_NAME, H5_ITER_INC, &idx, collect_link, &out);
-  H5Gclose(g);
+  H5Oclose(g);
   return out;
 }
 
@@ -296,6 +303,17 @@ std::vector<std::string> H5Input::attr_names(const std::string& object) const {
   H5Aiterate2(o, H5_INDEX_NAME, H5_ITER_INC, &idx, collect_attr, &out);
   H5Oclose(o);
   return out;
+}
+
+bool H5Input::attr_is_string(const std::string& object, const std::string& name) const {
+  if (!exists(object)) fail("no " + object);
+  hid_t a = H5Aopen_by_name(file_, object.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT);
+  if (a < 0) fail("no attribute " + object + "@" + name);
+  hid_t type = H5Aget_type(a);
+  const bool is = H5Tget_class(type) == H5T_STRING;
+  H5Tclose(type);
+  H5Aclose(a);
+  return is;
 }
 
 std::string H5Input::attr_string(const std::string& object, const std::string& name) const {

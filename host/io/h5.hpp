@@ -25,7 +25,7 @@ class H5Output {
   H5Output(const H5Output&) = delete;
   H5Output& operator=(const H5Output&) = delete;
 
-  // Attributes on a group (created on demand, "/" for the root). A number with a physical unit
+  // Attributes on a group (created on demand, "/" for the root) or on an existing dataset. A number with a physical unit
   // gets a sibling string attribute NAME_unit; one without is dimensionless or a count.
   void attr(const std::string& group, const std::string& name, const std::string& value);
   void attr(const std::string& group, const std::string& name, double value, const std::string& unit = "");
@@ -72,8 +72,10 @@ class H5Input {
   H5Input& operator=(const H5Input&) = delete;
 
   bool exists(const std::string& path) const;
+  bool is_group(const std::string& path) const;
   std::vector<std::string> members(const std::string& group) const;  // names of links in a group
   std::vector<std::string> attr_names(const std::string& object) const;
+  bool attr_is_string(const std::string& object, const std::string& name) const;
   std::string attr_string(const std::string& object, const std::string& name) const;
   double attr_double(const std::string& object, const std::string& name) const;
   std::int64_t attr_int(const std::string& object, const std::string& name) const;

@@ -2,6 +2,7 @@
 
 #include "host/control/controller.hpp"
 #include "host/io/h5.hpp"
+#include "host/io/series.hpp"
 #include "host/run/progress.hpp"
 #include "host/run/settle.hpp"
 #include "segforce/version.hpp"
@@ -11,6 +12,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 
 namespace segforce {
 
@@ -47,7 +49,8 @@ ShearCase read_shear_case(CaseReader& r) {
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
   c.slab_d = r.number("numerics", "slab", 1.0, "d", Range::closed(0.05, 100));
   c.bulk_margin_d = r.number("numerics", "bulk_margin", 3.0, "d", Range::nonnegative());
-  r.reject_unknown({"run", "bed", "material", "gravity", "shear", "numerics", "rheology", "intruder"});
+  c.files = read_output_options(r);
+  r.reject_unknown({"run", "bed", "material", "gravity", "shear", "numerics", "rheology", "intruder", "output"});
   c.bed.length = c.length_d * c.bed.d;
   c.bed.width = c.width_d * c.bed.d;
   const double r_min = 0.5 * c.bed.d * (1 - c.bed.polydispersity);
@@ -157,31 +160,87 @@ ServoWallTerm::Params servo_params(const ShearCase& c, double wall_mass, bool sh
   return sp;
 }
 
+Controller shear_controller(const ShearCase& c, double wall_mass, bool shearing, double z_wall, double vz,
+                            ServoWallTerm*& servo) {
+  Controller ctl;
+  ctl.add(0, std::make_unique<GravityTerm>(c.g));
+  auto lid = std::make_unique<ServoWallTerm>(servo_params(c, wall_mass, shearing), z_wall, vz);
+  servo = lid.get();
+  ctl.add(0, std::move(lid));
+  if (shearing && c.stabilise) ctl.add(0, std::make_unique<StabilisingTerm>(c.gammadot, c.tau_s, 0.0));
+  return ctl;
+}
+
+namespace {
+
+// What the shear run carries from step to step besides the engine: the driver part of its
+// checkpoint. Every field is listed once in fields().
+struct ShearProgress {
+  explicit ShearProgress(int nslab)
+      : sum_sxx(nslab), sum_syy(nslab), sum_szz(nslab), sum_sxz(nslab), sum_phi(nslab), sum_mom(nslab),
+        sum_mass(nslab), sum_count(nslab) {}
+  long step = 0;
+  std::vector<double> controller;  // Controller::state
+  std::string rng, last_warning;
+  // Accumulated (over profile samples) stresses, velocities and volumes per slab.
+  std::vector<double> sum_sxx, sum_syy, sum_szz, sum_sxz, sum_phi, sum_mom, sum_mass, sum_count;
+  long prof_samples = 0, force_steps = 0, stab_samples = 0;
+  double force_sum = 0, gap_sum = 0, stab_sum = 0, stab_fx_sum = 0, top_fx_sum = 0, bottom_fx_sum = 0;
+  std::vector<double> sample_mu, sample_phi, sample_i;  // bulk values per profile sample
+  std::vector<double> ts_time, ts_ratio, ts_gap, ts_ke;  // shear phase, for the steady-state detector
+  SeriesSet series{{{"/timeseries/time", "s"},
+                    {"/timeseries/wall_height", "m"},
+                    {"/timeseries/wall_force_ratio", ""},
+                    {"/timeseries/kinetic_energy", "J"},
+                    {"/timeseries/contacts", ""},
+                    {"/timeseries/shearing", ""}}};
+
+  template <class A>
+  void fields(A& a) {
+    a("step", step);
+    a("controller", controller);
+    a("rng", rng);
+    a("last_warning", last_warning);
+    a("sum_sxx", sum_sxx);
+    a("sum_syy", sum_syy);
+    a("sum_szz", sum_szz);
+    a("sum_sxz", sum_sxz);
+    a("sum_phi", sum_phi);
+    a("sum_mom", sum_mom);
+    a("sum_mass", sum_mass);
+    a("sum_count", sum_count);
+    a("prof_samples", prof_samples);
+    a("force_steps", force_steps);
+    a("stab_samples", stab_samples);
+    a("force_sum", force_sum);
+    a("gap_sum", gap_sum);
+    a("stab_sum", stab_sum);
+    a("stab_fx_sum", stab_fx_sum);
+    a("top_fx_sum", top_fx_sum);
+    a("bottom_fx_sum", bottom_fx_sum);
+    a("sample_mu", sample_mu);
+    a("sample_phi", sample_phi);
+    a("sample_i", sample_i);
+    a("ts_time", ts_time);
+    a("ts_ratio", ts_ratio);
+    a("ts_gap", ts_gap);
+    a("ts_ke", ts_ke);
+    series.fields(a);
+  }
+};
+
+}  // namespace
+
 ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   std::mt19937_64 rng(static_cast<std::uint64_t>(c.seed));
   const double d = c.bed.d;
   const double H0 = c.height_d * d;
   const double area = c.bed.length * c.bed.width;
   ShearCell cell = build_shear_cell(c, rng);
+  const ServoWallTerm::Params sp = servo_params(c, cell.wall_mass, false);
 
-  EngineConfig cfg;
-  cfg.dt = c.dt;
-  cfg.skin = c.skin_d * d;
-  Engine engine(cfg, MaterialTable({c.material}), {cell.spec});
-
-  Controller ctl;
-  ctl.add(0, std::make_unique<GravityTerm>(c.g));
-  ServoWallTerm::Params sp = servo_params(c, cell.wall_mass, false);
-  auto servo_owned = std::make_unique<ServoWallTerm>(sp, cell.z_wall);
-  ServoWallTerm* servo = servo_owned.get();
-  ctl.add(0, std::move(servo_owned));
-
-  H5Output out(c.output);
-  out.attr("/", "segforce_version", kVersion);
-  out.attr("/", "git_commit", kGitCommit);
-  out.attr("/", "backend", ExecSpace::name());
-  out.attr("/", "threads", static_cast<double>(concurrency()));
-  for (const auto& [k, v] : resolved.resolved()) out.attr("/case", k, v);
+  RunFiles files("shear", c.output, c.files, resolved, c.dt);
+  H5Output& out = files.result();
   out.attr("/case", "dt", c.dt, "s");
   out.attr("/case", "particles", static_cast<double>(c.particles));
   out.attr("/case", "wall_mass", sp.mass, "kg");
@@ -192,6 +251,35 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   const long prof_every = std::max(1L, std::lround(c.profile_interval / c.dt));
   const int nslab = std::max(1, static_cast<int>(std::ceil((H0 + 2 * d) / (c.slab_d * d))));
   const double dz = c.slab_d * d;
+  ShearProgress p(nslab);
+
+  // A restart continues with the checkpoint's particles (the pour above is then only the box).
+  std::optional<Checkpoint> restart = files.take_restart();
+  if (restart) cell.spec.particles = particles_of(restart->engine, 0);
+  EngineConfig cfg;
+  cfg.dt = c.dt;
+  cfg.skin = c.skin_d * d;
+  Engine engine(cfg, MaterialTable({c.material}), {cell.spec});
+  ServoWallTerm* servo = nullptr;
+  Controller ctl;
+  if (restart) {
+    StateReader read(restart->driver);
+    p.fields(read);
+    engine.restore(restart->engine);
+    set_rng(rng, p.rng);
+    ctl = shear_controller(c, cell.wall_mass, p.step >= n_settle, 0, 0, servo);
+    ctl.set_state(p.controller);
+  } else {
+    ctl = shear_controller(c, cell.wall_mass, false, cell.z_wall, 0, servo);
+    files.start(engine, 0, engine.time());
+  }
+  auto save = [&](DriverState& ds) {
+    p.controller = ctl.state();
+    p.rng = rng_text(rng);
+    StateWriter write(ds);
+    p.fields(write);
+  };
+
   Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::shear::profile_spec", 1);
   {
     auto h = Kokkos::create_mirror_view(pspec);
@@ -202,61 +290,41 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   ProfileView acc("segforce::shear::profile_acc", 1, nslab, profile::NCOL);
   auto acc_h = Kokkos::create_mirror_view(acc);
 
-  // Accumulated (over profile samples) stresses, velocities and volumes per slab.
-  std::vector<double> sum_sxx(nslab), sum_syy(nslab), sum_szz(nslab), sum_sxz(nslab), sum_phi(nslab), sum_mom(nslab),
-      sum_mass(nslab), sum_count(nslab);
-  long prof_samples = 0, force_steps = 0;
-  double force_sum = 0, gap_sum = 0;
-  double stab_sum = 0, stab_fx_sum = 0, top_fx_sum = 0, bottom_fx_sum = 0;
-  std::vector<double> sample_mu, sample_phi, sample_i;
-  long stab_samples = 0;
-  std::vector<double> ts_time, ts_ratio, ts_gap, ts_ke;
-
   Progress progress(c.settle_time + c.shear_time, static_cast<long>(engine.state().size()), c.progress);
-  std::string last_warning;
   const long n_total = n_settle + n_shear;
-  double m_bed = 0;
-  for (long step = 0; step < n_total; ++step) {
-    if (step == n_settle) {
-      // Start the shear: the wall moves at gammadot H, the stabilising force switches on.
-      auto s2 = std::make_unique<ServoWallTerm>(servo_params(c, cell.wall_mass, true), servo->height(),
-                                                servo->velocity());
-      servo = s2.get();
-      Controller next;
-      next.add(0, std::make_unique<GravityTerm>(c.g));
-      next.add(0, std::move(s2));
-      if (c.stabilise) next.add(0, std::make_unique<StabilisingTerm>(c.gammadot, c.tau_s, 0.0));
-      ctl = std::move(next);
-    }
+  const long first_step = p.step;
+  for (long step = p.step; step < n_total; ++step) {
+    // Start the shear: the wall moves at gammadot H, the stabilising force switches on.
+    if (step == n_settle) ctl = shear_controller(c, cell.wall_mass, true, servo->height(), servo->velocity(), servo);
     ctl.update(engine, c.dt);
     engine.step();
     const bool shearing = step >= n_settle;
     // The servo reads the bed force every step; average all of them over the window (a sampled
     // average would add the force's large fluctuations as noise).
     if (step >= n_settle + n_shear / 2) {
-      force_sum += servo->last_force();
-      gap_sum += servo->height();
-      ++force_steps;
+      p.force_sum += servo->last_force();
+      p.gap_sum += servo->height();
+      ++p.force_steps;
     }
     if ((step + 1) % ts_every == 0) {
       const auto diag = engine.diagnostics();
       const std::string warn = engine.check(diag);
-      if (!warn.empty() && warn != last_warning) std::fprintf(stderr, "\nwarning: %s", warn.c_str());
-      last_warning = warn;
+      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s", warn.c_str());
+      p.last_warning = warn;
       const double ratio = servo->last_force() / (c.pressure * area);
-      out.append("/timeseries/time", engine.time(), "s");
-      out.append("/timeseries/wall_height", servo->height(), "m");
-      out.append("/timeseries/wall_force_ratio", ratio, "");
-      out.append("/timeseries/kinetic_energy", diag[0].kinetic_translational + diag[0].kinetic_rotational, "J");
-      out.append("/timeseries/contacts", diag[0].contacts, "");
-      out.append("/timeseries/shearing", shearing ? 1.0 : 0.0, "");
+      p.series.append("/timeseries/time", engine.time());
+      p.series.append("/timeseries/wall_height", servo->height());
+      p.series.append("/timeseries/wall_force_ratio", ratio);
+      p.series.append("/timeseries/kinetic_energy", diag[0].kinetic_translational + diag[0].kinetic_rotational);
+      p.series.append("/timeseries/contacts", diag[0].contacts);
+      p.series.append("/timeseries/shearing", shearing ? 1.0 : 0.0);
       if (shearing) {
-        ts_time.push_back(engine.time());
-        ts_ratio.push_back(ratio);
-        ts_gap.push_back(servo->height());
-        ts_ke.push_back(diag[0].kinetic_translational);
+        p.ts_time.push_back(engine.time());
+        p.ts_ratio.push_back(ratio);
+        p.ts_gap.push_back(servo->height());
+        p.ts_ke.push_back(diag[0].kinetic_translational);
       }
-      progress.update(engine.time(), engine.step_count());
+      progress.update(engine.time(), engine.step_count() - first_step);
     }
     // Profiles over the second half of the shear phase (see steady_from below).
     if (shearing && step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
@@ -271,26 +339,25 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
         const double ux = m > 0 ? acc_h(0, k, MOM_X) / m : 0;
         const double uy = m > 0 ? acc_h(0, k, MOM_Y) / m : 0;
         const double uz = m > 0 ? acc_h(0, k, MOM_Z) / m : 0;
-        sum_sxx[k] += (acc_h(0, k, KIN_XX) - m * ux * ux + acc_h(0, k, VIR_XX)) / vol;
-        sum_syy[k] += (acc_h(0, k, KIN_YY) - m * uy * uy + acc_h(0, k, VIR_YY)) / vol;
-        sum_szz[k] += (acc_h(0, k, KIN_ZZ) - m * uz * uz + acc_h(0, k, VIR_ZZ)) / vol;
-        sum_sxz[k] += (acc_h(0, k, KIN_XZ) - m * ux * uz + 0.5 * (acc_h(0, k, VIR_XZ) + acc_h(0, k, VIR_ZX))) / vol;
-        sum_phi[k] += acc_h(0, k, VOLUME) / vol;
-        sum_mom[k] += acc_h(0, k, MOM_X);
-        sum_mass[k] += m;
-        sum_count[k] += acc_h(0, k, COUNT);
+        p.sum_sxx[k] += (acc_h(0, k, KIN_XX) - m * ux * ux + acc_h(0, k, VIR_XX)) / vol;
+        p.sum_syy[k] += (acc_h(0, k, KIN_YY) - m * uy * uy + acc_h(0, k, VIR_YY)) / vol;
+        p.sum_szz[k] += (acc_h(0, k, KIN_ZZ) - m * uz * uz + acc_h(0, k, VIR_ZZ)) / vol;
+        p.sum_sxz[k] += (acc_h(0, k, KIN_XZ) - m * ux * uz + 0.5 * (acc_h(0, k, VIR_XZ) + acc_h(0, k, VIR_ZX))) / vol;
+        p.sum_phi[k] += acc_h(0, k, VOLUME) / vol;
+        p.sum_mom[k] += acc_h(0, k, MOM_X);
+        p.sum_mass[k] += m;
+        p.sum_count[k] += acc_h(0, k, COUNT);
         mz += acc_h(0, k, MASS_Z);
         mom += acc_h(0, k, MOM_X);
         mass += m;
       }
-      m_bed = mass;
       if (c.stabilise) {
-        stab_sum += (c.gammadot * mz - mom) / c.tau_s / (mass * c.g > 0 ? mass * c.g : 1);
-        stab_fx_sum += (c.gammadot * mz - mom) / c.tau_s;
-        ++stab_samples;
+        p.stab_sum += (c.gammadot * mz - mom) / c.tau_s / (mass * c.g > 0 ? mass * c.g : 1);
+        p.stab_fx_sum += (c.gammadot * mz - mom) / c.tau_s;
+        ++p.stab_samples;
       }
-      top_fx_sum += engine.wall_force(RIGID)[0].x;
-      bottom_fx_sum += engine.wall_force(FROZEN)[0].x;
+      p.top_fx_sum += engine.wall_force(RIGID)[0].x;
+      p.bottom_fx_sum += engine.wall_force(FROZEN)[0].x;
       // this sample's bulk averages (bulk judged against the current wall height)
       double smu = 0, sphi = 0, si = 0;
       int sn = 0;
@@ -309,18 +376,28 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
         ++sn;
       }
       if (sn > 0) {
-        sample_mu.push_back(smu / sn);
-        sample_phi.push_back(sphi / sn);
-        sample_i.push_back(si / sn);
+        p.sample_mu.push_back(smu / sn);
+        p.sample_phi.push_back(sphi / sn);
+        p.sample_i.push_back(si / sn);
       }
-      ++prof_samples;
+      ++p.prof_samples;
     }
+    p.step = step + 1;
+    files.after_step(engine, p.step, engine.time(), save);
   }
   progress.finish();
-  (void)m_bed;
+
+  // Aliases of the accumulated values for the summary below.
+  const long prof_samples = p.prof_samples, force_steps = p.force_steps, stab_samples = p.stab_samples;
+  const double force_sum = p.force_sum, gap_sum = p.gap_sum, stab_sum = p.stab_sum, stab_fx_sum = p.stab_fx_sum,
+               top_fx_sum = p.top_fx_sum, bottom_fx_sum = p.bottom_fx_sum;
+  const std::vector<double>&sample_mu = p.sample_mu, &sample_phi = p.sample_phi, &sample_i = p.sample_i;
+  const std::vector<double>&ts_time = p.ts_time, &ts_ke = p.ts_ke, &ts_gap = p.ts_gap;
+  const std::vector<double>&sum_sxx = p.sum_sxx, &sum_syy = p.sum_syy, &sum_szz = p.sum_szz, &sum_sxz = p.sum_sxz,
+                           &sum_phi = p.sum_phi, &sum_mom = p.sum_mom, &sum_mass = p.sum_mass, &sum_count = p.sum_count;
 
   ShearResult res;
-  res.wall_s = progress.elapsed_s();
+  res.wall_s = files.wall_s();
   res.steps = engine.step_count();
   res.particles = c.particles;
   // Averages over the second half of the shear phase.
@@ -406,9 +483,8 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   out.dataset("/samples/bulk_mu", sample_mu, 1, "");
   out.dataset("/samples/bulk_packing_fraction", sample_phi, 1, "");
   out.dataset("/samples/bulk_inertial_number", sample_i, 1, "");
-  out.attr("/", "wall_time", res.wall_s, "s");
-  out.attr("/", "status", "finished");
-  out.commit();
+  p.series.write(out);
+  files.finish();
   return res;
 }
 

@@ -5,6 +5,7 @@
 #include "host/builder/bed.hpp"
 #include "host/case/reader.hpp"
 #include "host/control/controller.hpp"
+#include "host/run/run_files.hpp"
 
 #include <string>
 #include <vector>
@@ -34,6 +35,7 @@ struct ShearCase {
   double skin_d = 0.1;
   double slab_d = 1.0;        // profile slab height, d
   double bulk_margin_d = 3.0; // bulk region: this far from either wall, d
+  OutputOptions files;        // [output]: snapshots, checkpoints; restart and stop time from the CLI
   // derived
   double dt = 0;
   long particles = 0;
@@ -52,6 +54,11 @@ ShearCell build_shear_cell(const ShearCase& c, std::mt19937_64& rng);
 
 // Servo parameters of a case (gammadot = 0 while loading).
 ServoWallTerm::Params servo_params(const ShearCase& c, double wall_mass, bool shearing);
+
+// The controller of one phase of the cell: gravity and the servo lid (at height z_wall, vertical
+// velocity vz), and while shearing the stabilising force. `servo` is set to the lid's term.
+Controller shear_controller(const ShearCase& c, double wall_mass, bool shearing, double z_wall, double vz,
+                            ServoWallTerm*& servo);
 
 struct ShearProfiles {
   std::vector<double> z, phi, ux, sigma_xx, sigma_yy, sigma_zz, sigma_xz, inertial_number, mu, count;
