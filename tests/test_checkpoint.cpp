@@ -12,12 +12,15 @@
 #include "host/case/reader.hpp"
 #include "host/io/checkpoint.hpp"
 #include "host/io/summary.hpp"
+#include "host/run/intruder.hpp"
 #include "host/run/shear.hpp"
 #include "host/run/stop.hpp"
 #include "tests/restart_support.hpp"
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -125,6 +128,46 @@ TEST(CheckpointRestart, ShearRunContinuedTwiceIsBitwiseTheUninterruptedRun) {
       EXPECT_EQ(v, kb.driver.integers.at(k)) << k;
     }
   EXPECT_EQ(ka.driver.texts, kb.driver.texts);
+  remove_run(whole);
+  remove_run(pieces);
+}
+
+// Intruder runs: one stop while the bed is loaded (phase 0), one after the intruder went in.
+TEST(CheckpointRestart, IntruderRunContinuedAcrossItsPhasesIsBitwiseTheUninterruptedRun) {
+  const char* text =
+      "[run]\nsettle_time = 0.03\nshear_time = 0.04\nprofile_interval = 0.002\nprogress = false\n"
+      "[bed]\nlength = 6\nwidth = 6\nheight = 10\nseed = 1\n"
+      "[intruder]\nsize_ratio = 2\nmeasure_time = 0.08\nmin_time = 0\ntarget_rel_error = 0\n"
+      "[output]\nsnapshot_interval = 0.03\ncheckpoint_interval = 0.05\nkeep_checkpoint = true\n"
+      "checkpoint_wall_interval = 0\n";
+  const std::string whole = temp_path("segforce_ckpt_intruder_whole.h5");
+  const std::string pieces = temp_path("segforce_ckpt_intruder_pieces.h5");
+  remove_run(whole);
+  remove_run(pieces);
+  CaseReader reader = CaseReader::from_string(text, "ckpt_intruder.toml");
+  IntruderCase c = read_intruder_case(reader);
+  c.shear.progress = false;
+  c.shear.output = whole;
+  const IntruderResult a = run_intruder(c, reader);
+  c.shear.output = pieces;
+  c.shear.files.stop_at = 0.02;
+  EXPECT_THROW(run_intruder(c, reader), RunInterrupted);
+  c.shear.files.restart = default_checkpoint_path(pieces);
+  c.shear.files.stop_at = 0.11;
+  EXPECT_THROW(run_intruder(c, reader), RunInterrupted);
+  c.shear.files.stop_at = -1;
+  const IntruderResult b = run_intruder(c, reader);
+  EXPECT_EQ(a.samples, b.samples);
+  EXPECT_EQ(std::memcmp(&a.z_eq, &b.z_eq, sizeof a.z_eq), 0);
+  EXPECT_TRUE(test::same_results(whole, pieces, {"/intruder"}, {"/results", "/case"}));
+  const Checkpoint ka = read_checkpoint(default_checkpoint_path(whole));
+  const Checkpoint kb = read_checkpoint(default_checkpoint_path(pieces));
+  EXPECT_EQ(ka.driver.integers.at("phase"), std::vector<std::int64_t>{1});
+  EXPECT_TRUE(test::same_bits(ka.engine, kb.engine));
+  // The intruder is marked in the snapshots of the measurement.
+  H5Input snap(default_snapshot_dir(pieces) + "/snapshot_000004.h5");
+  const auto kind = snap.bytes("/particles/kind");
+  EXPECT_EQ(std::count(kind.begin(), kind.end(), KIND_INTRUDER), 1);
   remove_run(whole);
   remove_run(pieces);
 }

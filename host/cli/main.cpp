@@ -7,6 +7,7 @@
 #include "host/run/settle.hpp"
 #include "host/run/intruder.hpp"
 #include "host/run/shear.hpp"
+#include "host/run/stop.hpp"
 #include "segforce/version.hpp"
 
 #include <CLI/CLI.hpp>
@@ -29,6 +30,16 @@ int main(int argc, char** argv) {
   run->add_option("case", case_path, "case file")->required()->check(CLI::ExistingFile);
   run->add_option("-o,--output", output, "output HDF5 file (overrides run.output)");
   run->add_flag("-q,--quiet", quiet, "no progress line");
+  std::string restart;
+  double stop_at = -1;
+  run->add_option("--restart", restart, "continue from this checkpoint (same case; [output] may change)")
+      ->check(CLI::ExistingFile);
+  run->add_option("--stop-at", stop_at, "write a checkpoint at this simulated time (s) and stop, as on SIGTERM");
+  // The command line's part of the [output] options.
+  auto with_cli = [&](segforce::OutputOptions& o) {
+    o.restart = restart;
+    o.stop_at = stop_at;
+  };
 
   auto* rheo = app.add_subcommand("rheology", "run a shear-cell case over a grid of P0 and gammadot; fit mu(I), phi(I)");
   std::string rheo_case, rheo_output;
@@ -64,6 +75,7 @@ int main(int argc, char** argv) {
   }
 
   Kokkos::ScopeGuard kokkos(segforce::kokkos_settings(threads));
+  segforce::install_stop_handlers();
   try {
     if (*rheo) {
       std::ifstream in(rheo_case);
@@ -93,6 +105,7 @@ int main(int argc, char** argv) {
         segforce::IntruderCase c = segforce::read_intruder_case(reader);
         if (!output.empty()) c.shear.output = output;
         if (quiet) c.shear.progress = false;
+        with_cli(c.shear.files);
         std::printf("case %s: %s intruder R = %g, R_rho = %g in a %g x %g x %g d shear cell, P0 = %g Pa, "
                     "gammadot = %g 1/s\n", case_path.c_str(), c.tethered ? "tethered" : "untethered", c.size_ratio,
                     c.density_ratio, c.length_d, c.width_d, c.shear.height_d, c.shear.pressure, c.shear.gammadot);
@@ -117,6 +130,7 @@ int main(int argc, char** argv) {
         segforce::ShearCase c = segforce::read_shear_case(reader);
         if (!output.empty()) c.output = output;
         if (quiet) c.progress = false;
+        with_cli(c.files);
         std::printf("case %s: shear cell, %ld spheres in %g x %g x %g d, P0 = %g Pa, gammadot = %g 1/s, dt = %.3g s\n",
                     case_path.c_str(), c.particles, c.length_d, c.width_d, c.height_d, c.pressure, c.gammadot, c.dt);
         const auto r = segforce::run_shear(c, reader);
@@ -136,6 +150,7 @@ int main(int argc, char** argv) {
       segforce::SettleCase c = segforce::read_settle_case(reader);
       if (!output.empty()) c.output = output;
       if (quiet) c.progress = false;
+      with_cli(c.files);
       std::printf("case %s: settling %ld spheres (d = %g m) in %g x %g d, dt = %.3g s\n", case_path.c_str(),
                   c.particles, c.bed.d, c.length_d, c.width_d, c.dt);
       const auto r = segforce::run_settle(c, text.str(), &reader);
@@ -148,6 +163,10 @@ int main(int argc, char** argv) {
       std::printf("  bed height              %.2f d\n", r.bed_height / c.bed.d);
       std::printf("result written to %s\n", c.output.c_str());
     }
+  } catch (const segforce::RunInterrupted& e) {
+    std::fprintf(stderr, "segforce: %s\n", e.what());
+    if (*run) std::fprintf(stderr, "continue with: segforce run %s --restart %s\n", case_path.c_str(), e.checkpoint.c_str());
+    return segforce::kExitInterrupted;
   } catch (const segforce::CaseError& e) {
     std::fprintf(stderr, "segforce: case error: %s\n", e.what());
     return 2;

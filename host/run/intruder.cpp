@@ -4,11 +4,11 @@
 #include "host/measure/stats.hpp"
 #include "host/run/progress.hpp"
 #include "kernels/intruder_stats.hpp"
-#include "segforce/version.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 
 namespace segforce {
 
@@ -50,34 +50,6 @@ IntruderCase read_intruder_case(CaseReader& r) {
 
 namespace {
 
-// Host copy of the engine state as particle specs, in gid order.
-std::vector<ParticleSpec> snapshot(const Engine& e) {
-  const ParticleState& s = e.state();
-  auto map = Kokkos::create_mirror_view_and_copy(HostSpace(), e.index_of_gid());
-  auto x = Kokkos::create_mirror_view_and_copy(HostSpace(), s.x);
-  auto v = Kokkos::create_mirror_view_and_copy(HostSpace(), s.v);
-  auto w = Kokkos::create_mirror_view_and_copy(HostSpace(), s.w);
-  auto r = Kokkos::create_mirror_view_and_copy(HostSpace(), s.radius);
-  auto m = Kokkos::create_mirror_view_and_copy(HostSpace(), s.mass);
-  auto mat = Kokkos::create_mirror_view_and_copy(HostSpace(), s.material);
-  auto mob = Kokkos::create_mirror_view_and_copy(HostSpace(), s.mobility);
-  auto fl = Kokkos::create_mirror_view_and_copy(HostSpace(), s.flags);
-  std::vector<ParticleSpec> out(s.size());
-  for (index_t g = 0; g < s.size(); ++g) {
-    const index_t i = map(g);
-    ParticleSpec& p = out[g];
-    p.x = Vec3(x(i, 0), x(i, 1), x(i, 2));
-    p.v = Vec3(v(i, 0), v(i, 1), v(i, 2));
-    p.w = Vec3(w(i, 0), w(i, 1), w(i, 2));
-    p.radius = r(i);
-    p.density = m(i) / (4.0 / 3.0 * M_PI * r(i) * r(i) * r(i));
-    p.material = mat(i);
-    p.mobility = static_cast<Mobility>(mob(i));
-    p.flags = fl(i);
-  }
-  return out;
-}
-
 // Bulk packing fraction of one profile sample (slabs bulk_margin from both walls).
 double bulk_phi(const ProfileHostView& h, double dz, double area, double z_top, double margin) {
   double sum = 0;
@@ -93,6 +65,41 @@ double bulk_phi(const ProfileHostView& h, double dz, double area, double z_top, 
 
 }  // namespace
 
+namespace {
+
+// What the intruder run carries from step to step besides its engine: the driver part of its
+// checkpoint. Phase 0 shears the bed alone, phase 1 measures with the intruder in.
+struct IntruderProgress {
+  long phase = 0;
+  long step = 0;                   // steps done in the current phase
+  std::vector<double> controller;  // Controller::state
+  std::string rng;
+  std::vector<double> phi_samples;  // phase 0: bulk phi per profile sample
+  // phase 1
+  double z_wall = 0, vz_wall = 0;  // the lid when the intruder went in
+  long intruder_gid = -1;
+  std::vector<double> t_series, z_series, ratio_series;
+  bool target_reached = false;
+
+  template <class A>
+  void fields(A& a) {
+    a("phase", phase);
+    a("step", step);
+    a("controller", controller);
+    a("rng", rng);
+    a("phi_samples", phi_samples);
+    a("z_wall", z_wall);
+    a("vz_wall", vz_wall);
+    a("intruder_gid", intruder_gid);
+    a("t_series", t_series);
+    a("z_series", z_series);
+    a("ratio_series", ratio_series);
+    a("target_reached", target_reached);
+  }
+};
+
+}  // namespace
+
 IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   const ShearCase& sc = c.shear;
   const double d = sc.bed.d;
@@ -104,21 +111,56 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   cfg.skin = sc.skin_d * d;
   IntruderResult res;
   res.mode = c.tethered ? "tethered" : "untethered";
+  // The intruder's mass and the spring are known before the run (they go into /case).
+  const double r_i = 0.5 * c.size_ratio * d;
+  const double rho_i = c.density_ratio * sc.bed.density;
+  res.intruder_volume = 4.0 / 3.0 * M_PI * r_i * r_i * r_i;
+  res.intruder_mass = rho_i * res.intruder_volume;
+  const double m_i_g = res.intruder_mass * sc.g;
+  const double k_sp = c.spring * m_i_g / d;
+
+  RunFiles files("intruder", sc.output, sc.files, resolved, sc.dt);
+  H5Output& out = files.result();
+  out.attr("/case", "dt", sc.dt, "s");
+  out.attr("/case", "box_length", c.length_d, "d");
+  out.attr("/case", "box_width", c.width_d, "d");
+  out.attr("/case", "box_rule", "length and width at least 3 R d");
+  out.attr("/case", "spring_constant", k_sp, "N/m");
+
+  IntruderProgress p;
+  std::optional<Checkpoint> restart = files.take_restart();
+  if (restart) {
+    StateReader read(restart->driver);
+    p.fields(read);
+    set_rng(rng, p.rng);
+  }
   Progress progress(sc.settle_time + sc.shear_time + c.measure_time, static_cast<long>(cell.spec.particles.size()),
                     sc.progress);
+  const long n_settle = std::lround(sc.settle_time / sc.dt), n_shear = std::lround(sc.shear_time / sc.dt);
+  const long n_pre = n_settle + n_shear;  // steps of phase 0; the run's clock goes on through phase 1
+  const long first_step = (p.phase == 0 ? 0 : n_pre) + p.step;
+  auto save = [&p, &rng](const Controller& ctl) {
+    return [&p, &rng, ctl_ptr = &ctl](DriverState& ds) {
+      p.controller = ctl_ptr->state();
+      p.rng = rng_text(rng);
+      StateWriter write(ds);
+      p.fields(write);
+    };
+  };
 
-  // --- Phase A: load and shear the bed without the intruder; measure its bulk phi. ---------
-  double z_wall = 0, vz_wall = 0;
-  std::vector<ParticleSpec> state;
-  std::vector<double> phi_samples;
-  {
+  // --- Phase 0: load and shear the bed without the intruder; measure its bulk phi. ---------
+  EngineState sheared;
+  if (p.phase == 0) {
+    if (restart) cell.spec.particles = particles_of(restart->engine, 0);
     Engine a(cfg, MaterialTable({sc.material}), {cell.spec});
-    Controller ctl;
-    ctl.add(0, std::make_unique<GravityTerm>(sc.g));
-    auto servo0 = std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, false), cell.z_wall);
-    ServoWallTerm* servo = servo0.get();
-    ctl.add(0, std::move(servo0));
-    const long n_settle = std::lround(sc.settle_time / sc.dt), n_shear = std::lround(sc.shear_time / sc.dt);
+    ServoWallTerm* servo = nullptr;
+    Controller ctl = shear_controller(sc, cell.wall_mass, p.step >= n_settle, cell.z_wall, 0, servo);
+    if (restart) {
+      a.restore(restart->engine);
+      ctl.set_state(p.controller);
+    } else {
+      files.start(a, 0, a.time());
+    }
     const long prof_every = std::max(1L, std::lround(sc.profile_interval / sc.dt));
     const double dz = sc.slab_d * d;
     const int nslab = static_cast<int>(std::ceil((sc.height_d + 2) * d / dz));
@@ -129,124 +171,122 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
     Kokkos::deep_copy(pspec, ph);
     ProfileView acc("segforce::intruder::acc", 1, nslab, profile::NCOL);
     auto acc_h = Kokkos::create_mirror_view(acc);
-    for (long step = 0; step < n_settle + n_shear; ++step) {
-      if (step == n_settle) {
-        auto s2 = std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, true), servo->height(),
-                                                  servo->velocity());
-        servo = s2.get();
-        Controller next;
-        next.add(0, std::make_unique<GravityTerm>(sc.g));
-        next.add(0, std::move(s2));
-        if (sc.stabilise) next.add(0, std::make_unique<StabilisingTerm>(sc.gammadot, sc.tau_s, 0.0));
-        ctl = std::move(next);
-      }
+    const auto save_a = save(ctl);
+    for (long step = p.step; step < n_pre; ++step) {
+      if (step == n_settle) ctl = shear_controller(sc, cell.wall_mass, true, servo->height(), servo->velocity(), servo);
       ctl.update(a, sc.dt);
       a.step();
       if (step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
         Kokkos::deep_copy(acc, 0.0);
         a.accumulate_profiles(pspec, acc);
         Kokkos::deep_copy(acc_h, acc);
-        phi_samples.push_back(bulk_phi(acc_h, dz, area, servo->height(), sc.bulk_margin_d * d));
+        p.phi_samples.push_back(bulk_phi(acc_h, dz, area, servo->height(), sc.bulk_margin_d * d));
       }
       if ((step + 1) % 1000 == 0) {
         a.check(a.diagnostics());
-        progress.update(a.time(), a.step_count());
+        progress.update(a.time(), a.step_count() - first_step);
       }
+      p.step = step + 1;
+      files.after_step(a, p.step, a.time(), save_a);
     }
-    z_wall = servo->height();
-    vz_wall = servo->velocity();
-    state = snapshot(a);
+    p.z_wall = servo->height();
+    p.vz_wall = servo->velocity();
+    sheared = a.save();
   }
-  const MeanError phi_me = blocking_mean(phi_samples);
+  const MeanError phi_me = blocking_mean(p.phi_samples);
   res.phi = phi_me.mean;
   res.phi_err = phi_me.error;
 
-  // --- Phase B: insert the intruder at mid height, replacing the bed spheres it overlaps. ----
-  const double r_i = 0.5 * c.size_ratio * d;
-  const double rho_i = c.density_ratio * sc.bed.density;
-  res.intruder_volume = 4.0 / 3.0 * M_PI * r_i * r_i * r_i;
-  res.intruder_mass = rho_i * res.intruder_volume;
-  res.z0 = 0.5 * z_wall;
+  // --- Phase 1: insert the intruder at mid height, replacing the bed spheres it overlaps. ----
+  res.z0 = 0.5 * p.z_wall;
   const Vec3 centre(0.5 * sc.bed.length, 0.5 * sc.bed.width, res.z0);
   SystemSpec spec = cell.spec;
   spec.particles.clear();
-  for (const ParticleSpec& p : state) {
-    if (p.mobility == MOBILE) {
-      Vec3 dx = p.x - centre;
-      dx.x -= sc.bed.length * std::nearbyint(dx.x / sc.bed.length);
-      dx.y -= sc.bed.width * std::nearbyint(dx.y / sc.bed.width);
-      if (norm(dx) < r_i + p.radius) continue;
+  if (p.phase == 0) {
+    for (const ParticleSpec& q : particles_of(sheared, 0)) {
+      if (q.mobility == MOBILE) {
+        Vec3 dx = q.x - centre;
+        dx.x -= sc.bed.length * std::nearbyint(dx.x / sc.bed.length);
+        dx.y -= sc.bed.width * std::nearbyint(dx.y / sc.bed.width);
+        if (norm(dx) < r_i + q.radius) continue;
+      }
+      spec.particles.push_back(q);
     }
-    spec.particles.push_back(p);
+    ParticleSpec intr;
+    intr.x = centre;
+    intr.v = Vec3(sc.gammadot * res.z0, 0, 0);
+    intr.radius = r_i;
+    intr.density = rho_i;
+    intr.material = 1;
+    intr.flags = static_cast<std::uint8_t>((c.tethered ? FLAG_TETHERED : FLAG_NONE) | FLAG_INTRUDER);
+    p.intruder_gid = static_cast<long>(spec.particles.size());
+    spec.particles.push_back(intr);
+    p.phase = 1;
+    p.step = 0;
+  } else {
+    spec.particles = particles_of(restart->engine, 0);
   }
-  ParticleSpec intr;
-  intr.x = centre;
-  intr.v = Vec3(sc.gammadot * res.z0, 0, 0);
-  intr.radius = r_i;
-  intr.density = rho_i;
-  intr.material = 1;
-  intr.flags = c.tethered ? FLAG_TETHERED : FLAG_NONE;
-  const gid_t intruder_gid = static_cast<gid_t>(spec.particles.size());
-  spec.particles.push_back(intr);
+  const gid_t intruder_gid = p.intruder_gid;
   res.particles = static_cast<long>(spec.particles.size());
   Material mat_i = sc.material;
   mat_i.friction = c.friction;
   Engine b(cfg, MaterialTable({sc.material, mat_i}), {spec});
-  Controller ctl;
-  ctl.add(0, std::make_unique<GravityTerm>(sc.g));
-  ctl.add(0, std::make_unique<ServoWallTerm>(servo_params(sc, cell.wall_mass, true), z_wall, vz_wall));
-  if (sc.stabilise) ctl.add(0, std::make_unique<StabilisingTerm>(sc.gammadot, sc.tau_s, 0.0));
-  const double m_i_g = res.intruder_mass * sc.g;
-  const double k_sp = c.spring * m_i_g / d;
+  ServoWallTerm* servo = nullptr;
+  Controller ctl = shear_controller(sc, cell.wall_mass, true, p.z_wall, p.vz_wall, servo);
   if (c.tethered) ctl.add(0, std::make_unique<TetherTerm>(k_sp, res.z0));
+  if (restart && p.step > 0) {
+    b.restore(restart->engine);
+    ctl.set_state(p.controller);
+  }
+  restart.reset();
 
   const long sample_every = std::max(1L, std::lround(c.sample_interval / sc.dt));
   const long max_steps = std::lround(c.measure_time / sc.dt);
   const long check_every = std::max(sample_every, std::lround(0.25 / sc.dt));
-  std::vector<double> t_series, z_series, ratio_series;
   const double buoyancy_scale = sc.bed.density * sc.g * res.intruder_volume;  // rho g V_i (phi applied later)
   res.stop_reason = "time limit";
   auto evaluate = [&]() {
-    const MeanError z = zhang_mean(z_series);
-    const MeanError zb = blocking_mean(z_series);
+    const MeanError z = zhang_mean(p.z_series);
+    const MeanError zb = blocking_mean(p.z_series);
     res.z_eq = z.mean;
     res.z_eq_err = z.error;
     res.z_eq_err_blocking = zb.error;
     res.force = k_sp * (res.z_eq - res.z0) + m_i_g;
     res.force_err = k_sp * res.z_eq_err;
   };
-  const double t_start = b.time();
-  long step = 0;
-  for (; step < max_steps; ++step) {
+  const double t_pre = n_pre * sc.dt;  // s, the run's clock when the intruder went in
+  const auto save_b = save(ctl);
+  for (long step = p.step; step < max_steps && !p.target_reached; ++step) {
     ctl.update(b, sc.dt);
     b.step();
     if ((step + 1) % sample_every == 0) {
       Vec3 xi, vi;
       particle_of_gid(b.state(), b.index_of_gid(), intruder_gid, xi, vi);
-      t_series.push_back(b.time() - t_start);
-      z_series.push_back(xi.z);
-      if (z_series.size() % 10 == 0) {
+      p.t_series.push_back(b.time());
+      p.z_series.push_back(xi.z);
+      if (p.z_series.size() % 10 == 0) {
         const ShellCounts sh = shell_counts(b.state(), b.geometry(0), intruder_gid, xi, r_i, c.shell * d + r_i);
-        if (sh.neighbours > 0) ratio_series.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
+        if (sh.neighbours > 0) p.ratio_series.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
       }
     }
     if ((step + 1) % 1000 == 0) {
       b.check(b.diagnostics());
-      progress.update(sc.settle_time + sc.shear_time + b.time(), b.step_count());
+      progress.update(t_pre + b.time(), n_pre + b.step_count() - first_step);
     }
-    if (c.tethered && (step + 1) % check_every == 0 && b.time() - t_start >= c.min_time && z_series.size() > 20) {
+    if (c.tethered && (step + 1) % check_every == 0 && b.time() >= c.min_time && p.z_series.size() > 20) {
       evaluate();
-      if (std::fabs(res.force) > 0 && res.force_err / std::fabs(res.force) < c.target_rel_error) {
-        res.stop_reason = "target uncertainty reached";
-        ++step;
-        break;
-      }
+      if (std::fabs(res.force) > 0 && res.force_err / std::fabs(res.force) < c.target_rel_error)
+        p.target_reached = true;
     }
+    p.step = step + 1;
+    files.after_step(b, n_pre + p.step, t_pre + b.time(), save_b);
   }
+  if (p.target_reached) res.stop_reason = "target uncertainty reached";
+  const std::vector<double>&t_series = p.t_series, &z_series = p.z_series, &ratio_series = p.ratio_series;
   progress.finish();
-  res.measured_time = b.time() - t_start;
+  res.measured_time = b.time();
   res.samples = static_cast<long>(z_series.size());
-  res.wall_s = progress.elapsed_s();
+  res.wall_s = files.wall_s();
   if (z_series.size() > 4) evaluate();
   res.f_over_mg = res.force / m_i_g;
   res.f_over_mg_err = res.force_err / m_i_g;
@@ -269,18 +309,7 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
     res.stop_reason = "time limit";
   }
 
-  H5Output out(sc.output);
-  out.attr("/", "segforce_version", kVersion);
-  out.attr("/", "git_commit", kGitCommit);
-  out.attr("/", "backend", ExecSpace::name());
-  out.attr("/", "threads", static_cast<double>(concurrency()));
-  for (const auto& [k, v] : resolved.resolved()) out.attr("/case", k, v);
-  out.attr("/case", "dt", sc.dt, "s");
   out.attr("/case", "particles", static_cast<double>(res.particles));
-  out.attr("/case", "box_length", c.length_d, "d");
-  out.attr("/case", "box_width", c.width_d, "d");
-  out.attr("/case", "box_rule", "length and width at least 3 R d");
-  out.attr("/case", "spring_constant", k_sp, "N/m");
   out.dataset("/intruder/time", t_series, 1, "s");
   out.dataset("/intruder/z", z_series, 1, "m");
   out.dataset("/intruder/contact_ratio", ratio_series, 1, "");
@@ -308,9 +337,7 @@ IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
     out.attr(g, "mean_displacement", res.mean_displacement, "m");
     out.attr(g, "classification", res.classification);
   }
-  out.attr("/", "wall_time", res.wall_s, "s");
-  out.attr("/", "status", "finished");
-  out.commit();
+  files.finish(b, n_pre + p.step, t_pre + b.time(), save_b);
   return res;
 }
 

@@ -1,6 +1,7 @@
 #include "host/run/rheology.hpp"
 
 #include "host/io/h5.hpp"
+#include "host/run/stop.hpp"
 #include "kernels/types.hpp"
 #include "segforce/version.hpp"
 
@@ -194,6 +195,8 @@ RheologyResult run_rheology(const RheologyCase& c, const CaseReader& resolved) {
         pt.shear = run_shear(sc, point_reader);
       } catch (const IoError&) {
         throw;  // an unwritable folder or full disk stops every later point too
+      } catch (const RunInterrupted&) {
+        throw;  // SIGINT / SIGTERM: the point's checkpoint is written, the sweep stops
       } catch (const std::exception& e) {
         pt.status = kPointFailed;
         pt.message = e.what();

@@ -146,15 +146,16 @@ void RunFiles::after_step(const Engine& e, long step, double time, const std::fu
   if (!stop) return;
   const int sig = stop_signal();
   const std::string why = sig == SIGINT ? "SIGINT" : sig == SIGTERM ? "SIGTERM" : sig ? "signal " + std::to_string(sig)
-                                                                                      : "the stop time";
+                                                                                      : "stop request";
+  const bool timed = sig == 0 && stop_step_ >= 0 && step >= stop_step_;
   result_->attr("/", "status", "interrupted");
-  result_->attr("/", "interrupted_by", why);
+  result_->attr("/", "interrupted_by", timed ? "--stop-at" : why);
   result_->attr("/", "interrupted_at", time, "s");
   result_->attr("/", "wall_time", wall_s(), "s");
   result_->flush();
-  throw RunInterrupted("stopped by " + why + " at t = " + fmt(time) + " s (step " + std::to_string(step) +
-                           "); checkpoint written to " + checkpoint_,
-                       checkpoint_, time);
+  throw RunInterrupted((timed ? "stopped at the --stop-at time" : "stopped by " + why) + ", t = " + fmt(time) +
+                           " s (step " + std::to_string(step) + "); checkpoint written to " + checkpoint_,
+      checkpoint_, time);
 }
 
 void RunFiles::write_checkpoint_now(const Engine& e, long step, double time,
@@ -189,7 +190,8 @@ void RunFiles::write_checkpoint_now(const Engine& e, long step, double time,
   last_checkpoint_ = std::chrono::steady_clock::now();
 }
 
-void RunFiles::finish() {
+void RunFiles::finish(const Engine& e, long step, double time, const std::function<void(DriverState&)>& save) {
+  if (opt_.keep_checkpoint) write_checkpoint_now(e, step, time, save);
   result_->attr("/", "wall_time", wall_s(), "s");
   result_->attr("/", "finished", utc_now());
   result_->attr("/", "status", "finished");

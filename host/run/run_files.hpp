@@ -21,7 +21,7 @@ struct OutputOptions {
   bool contacts = false;              // the contact network in every snapshot
   double checkpoint_interval = 0;     // s simulated between checkpoints; 0: none by simulated time
   double checkpoint_wall = 1800;      // s wall-clock between checkpoints; 0: none by wall clock
-  bool keep_checkpoint = false;       // keep the checkpoint after the run has finished
+  bool keep_checkpoint = false;       // end with a checkpoint of the final state and keep it
   std::string checkpoint;             // path; empty: OUTPUT (without .h5) + ".checkpoint.h5"
   std::string snapshot_dir;           // folder; empty: OUTPUT (without .h5) + "_snapshots"
   // From the command line, not the case:
@@ -60,8 +60,10 @@ class RunFiles {
   // Wall-clock seconds of this run, earlier sessions included.
   double wall_s() const;
   // wall_time and status "finished" into the result, which is then committed (OUTPUT.part ->
-  // OUTPUT); the checkpoint is removed unless keep_checkpoint.
-  void finish();
+  // OUTPUT). With keep_checkpoint a checkpoint of the final state is written first and kept
+  // (to continue the run with a longer case, or to look at its end state); otherwise the
+  // checkpoint is removed.
+  void finish(const Engine& e, long step, double time, const std::function<void(DriverState&)>& save);
 
   const std::string& checkpoint_path() const { return checkpoint_; }
   const SnapshotWriter* snapshots() const { return snapshots_.get(); }

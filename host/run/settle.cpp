@@ -1,12 +1,13 @@
 #include "host/run/settle.hpp"
 
 #include "host/io/h5.hpp"
+#include "host/io/series.hpp"
 #include "host/run/progress.hpp"
-#include "segforce/version.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 
 namespace segforce {
 
@@ -39,7 +40,8 @@ SettleCase read_settle_case(CaseReader& r) {
   // the explicit scheme loses contacts between steps.
   c.dt_fraction = r.number("numerics", "dt_fraction", 0.2, "T_R", Range::open_closed(0, 0.3));
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
-  r.reject_unknown({"run", "bed", "material", "gravity", "numerics"});
+  c.files = read_output_options(r);
+  r.reject_unknown({"run", "bed", "material", "gravity", "numerics", "output"});
   c.bed.length = c.length_d * c.bed.d;
   c.bed.width = c.width_d * c.bed.d;
   const double r_min = 0.5 * c.bed.d * (1 - c.bed.polydispersity);
@@ -50,6 +52,34 @@ SettleCase read_settle_case(CaseReader& r) {
   if (c.particles < 1) r.fail("bed.height", "gives no particles; make the bed taller");
   return c;
 }
+
+namespace {
+
+// What the settling run carries from step to step besides the engine (its checkpoint's driver part).
+struct SettleProgress {
+  long step = 0;
+  bool settled = false;
+  double kinetic_per_particle_mgd = 0, contacts_per_particle = 0;  // at the last sample
+  std::string rng, last_warning;
+  SeriesSet series{{{"/timeseries/time", "s"},
+                    {"/timeseries/kinetic_energy", "J"},
+                    {"/timeseries/elastic_energy", "J"},
+                    {"/timeseries/contacts", ""},
+                    {"/timeseries/max_overlap_ratio", ""}}};
+
+  template <class A>
+  void fields(A& a) {
+    a("step", step);
+    a("settled", settled);
+    a("kinetic_per_particle_mgd", kinetic_per_particle_mgd);
+    a("contacts_per_particle", contacts_per_particle);
+    a("rng", rng);
+    a("last_warning", last_warning);
+    series.fields(a);
+  }
+};
+
+}  // namespace
 
 SettleResult run_settle(const SettleCase& c, const std::string& case_text, const CaseReader* resolved) {
   std::mt19937_64 rng(static_cast<std::uint64_t>(c.seed));
@@ -67,56 +97,75 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
   spec.lo[2] = -2.0 * d;
   spec.len[2] = z_top + 2 * d;
 
-  EngineConfig cfg;
-  cfg.dt = c.dt;
-  cfg.skin = c.skin_d * d;
-  Engine engine(cfg, MaterialTable({c.material}), {spec});
-
-  H5Output out(c.output);
-  out.attr("/", "segforce_version", kVersion);
-  out.attr("/", "git_commit", kGitCommit);
-  out.attr("/", "backend", ExecSpace::name());
-  out.attr("/", "threads", static_cast<double>(concurrency()));
+  const CaseReader plain = CaseReader::from_string("", "<none>");
+  RunFiles files("settle", c.output, c.files, resolved ? *resolved : plain, c.dt);
+  H5Output& out = files.result();
   out.attr("/case", "text", case_text);
-  if (resolved)
-    for (const auto& [k, v] : resolved->resolved()) out.attr("/case", k, v);
   out.attr("/case", "dt", c.dt, "s");
   out.attr("/case", "particles", static_cast<double>(c.particles));
   out.attr("/case", "floor_particles", static_cast<double>(n_floor));
   out.attr("/case", "rayleigh_time", rayleigh_time(0.5 * d * (1 - c.bed.polydispersity), c.bed.density, c.material), "s");
+
+  SettleProgress p;
+  std::optional<Checkpoint> restart = files.take_restart();
+  if (restart) spec.particles = particles_of(restart->engine, 0);
+  EngineConfig cfg;
+  cfg.dt = c.dt;
+  cfg.skin = c.skin_d * d;
+  Engine engine(cfg, MaterialTable({c.material}), {spec});
+  if (restart) {
+    StateReader read(restart->driver);
+    p.fields(read);
+    engine.restore(restart->engine);
+    set_rng(rng, p.rng);
+  } else {
+    files.start(engine, 0, engine.time());
+  }
+  auto save = [&](DriverState& ds) {
+    p.rng = rng_text(rng);
+    StateWriter write(ds);
+    p.fields(write);
+  };
 
   const double m_mean = c.bed.density * M_PI / 6 * d * d * d;
   const double ke_scale = m_mean * c.g * d;
   const long steps_per_sample = std::max(1L, std::lround(c.sample_interval / c.dt));
   const long max_steps = std::lround(c.duration / c.dt);
   Progress progress(c.duration, static_cast<long>(engine.state().size()), c.progress);
+  const long first_step = p.step;
   SettleResult res;
   res.particles = c.particles;
-  std::string last_warning;
-  while (engine.step_count() < max_steps) {
-    engine.run(std::min(steps_per_sample, max_steps - engine.step_count()));
-    const auto diag = engine.diagnostics();
-    const std::string warn = engine.check(diag);
-    if (!warn.empty() && warn != last_warning) std::fprintf(stderr, "\nwarning: %s", warn.c_str());
-    last_warning = warn;
-    const Diagnostics& g = diag[0];
-    res.kinetic_per_particle_mgd = (g.kinetic_translational + g.kinetic_rotational) / c.particles / ke_scale;
-    res.contacts_per_particle = 2 * g.contacts / static_cast<double>(engine.state().size());
-    out.append("/timeseries/time", engine.time(), "s");
-    out.append("/timeseries/kinetic_energy", g.kinetic_translational + g.kinetic_rotational, "J");
-    out.append("/timeseries/elastic_energy", g.elastic, "J");
-    out.append("/timeseries/contacts", g.contacts, "");
-    out.append("/timeseries/max_overlap_ratio", g.max_overlap_ratio, "");
-    progress.update(engine.time(), engine.step_count());
-    if (engine.time() > 0.1 && res.kinetic_per_particle_mgd < c.ke_stop) {
-      res.settled = true;
-      break;
+  while (!p.settled && engine.step_count() < max_steps) {
+    engine.step();
+    p.step = engine.step_count();
+    if (p.step % steps_per_sample == 0 || p.step == max_steps) {
+      const auto diag = engine.diagnostics();
+      const std::string warn = engine.check(diag);
+      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s", warn.c_str());
+      p.last_warning = warn;
+      const Diagnostics& g = diag[0];
+      p.kinetic_per_particle_mgd = (g.kinetic_translational + g.kinetic_rotational) / c.particles / ke_scale;
+      p.contacts_per_particle = 2 * g.contacts / static_cast<double>(engine.state().size());
+      p.series.append("/timeseries/time", engine.time());
+      p.series.append("/timeseries/kinetic_energy", g.kinetic_translational + g.kinetic_rotational);
+      p.series.append("/timeseries/elastic_energy", g.elastic);
+      p.series.append("/timeseries/contacts", g.contacts);
+      p.series.append("/timeseries/max_overlap_ratio", g.max_overlap_ratio);
+      progress.update(engine.time(), engine.step_count() - first_step);
+      if (engine.time() > 0.1 && p.kinetic_per_particle_mgd < c.ke_stop) {
+        p.settled = true;
+        break;
+      }
     }
+    files.after_step(engine, p.step, engine.time(), save);
   }
   progress.finish();
+  res.settled = p.settled;
+  res.kinetic_per_particle_mgd = p.kinetic_per_particle_mgd;
+  res.contacts_per_particle = p.contacts_per_particle;
   res.time = engine.time();
   res.steps = engine.step_count();
-  res.wall_s = progress.elapsed_s();
+  res.wall_s = files.wall_s();
 
   // Final state on the host: floor load, bed height and bulk packing fraction.
   auto h_x = Kokkos::create_mirror_view_and_copy(HostSpace(), engine.state().x);
@@ -157,9 +206,8 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
   out.attr("/results", "contacts_per_particle", res.contacts_per_particle);
   out.attr("/results", "floor_load_ratio", res.floor_load_ratio);
   out.attr("/results", "bed_height", res.bed_height, "m");
-  out.attr("/", "wall_time", res.wall_s, "s");
-  out.attr("/", "status", "finished");
-  out.commit();
+  p.series.write(out);
+  files.finish(engine, p.step, engine.time(), save);
   return res;
 }
 

@@ -4,6 +4,7 @@
 // and as the first stage of the shear cell.
 #include "host/builder/bed.hpp"
 #include "host/case/reader.hpp"
+#include "host/run/run_files.hpp"
 
 #include <string>
 
@@ -22,6 +23,7 @@ struct SettleCase {
   double dt_fraction = 0.2;  // of the Rayleigh time of the smallest sphere
   double skin_d = 0.1;       // Verlet skin in bed diameters
   bool progress = true;
+  OutputOptions files;  // [output]: snapshots, checkpoints; restart and stop time from the CLI
   // derived
   double dt = 0;
   long particles = 0;

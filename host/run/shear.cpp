@@ -5,7 +5,6 @@
 #include "host/io/series.hpp"
 #include "host/run/progress.hpp"
 #include "host/run/settle.hpp"
-#include "segforce/version.hpp"
 
 #include <Eigen/Dense>
 
@@ -484,7 +483,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   out.dataset("/samples/bulk_packing_fraction", sample_phi, 1, "");
   out.dataset("/samples/bulk_inertial_number", sample_i, 1, "");
   p.series.write(out);
-  files.finish();
+  files.finish(engine, p.step, engine.time(), save);
   return res;
 }
 
