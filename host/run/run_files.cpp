@@ -114,6 +114,7 @@ RunFiles::RunFiles(const std::string& job, const std::string& output, const Outp
     snapshots_ = std::make_unique<SnapshotWriter>(dir, std::filesystem::path(stem_of(output)).filename().string(),
                                                   opt_.contacts);
     if (restart_) snapshots_->load(restart_->driver);
+    check_writable(snapshots_->xdmf_path());
   }
   check_writable(checkpoint_);
 
@@ -127,7 +128,26 @@ RunFiles::RunFiles(const std::string& job, const std::string& output, const Outp
 }
 
 void RunFiles::start(const Engine& e, long step, double time) {
-  if (snapshots_ && !restarted_) snapshots_->write(e, step, time);
+  if (!snapshots_ || restarted_) return;
+  try {
+    snapshots_->write(e, step, time);
+  } catch (const IoError& err) {
+    output_failed(err);
+  }
+}
+
+void RunFiles::output_failed(const IoError& err) {
+  const std::string msg = std::string(err.what()) + "; the run stops; " +
+                          (last_good_time_ >= 0 ? "the last good checkpoint " + checkpoint_ + " (t = " +
+                                                      fmt(last_good_time_) + " s) is kept"
+                                                : std::string("no checkpoint was written yet"));
+  try {  // best effort: the disk that failed may refuse this too
+    result_->attr("/", "status", "failed");
+    result_->attr("/", "error", msg);
+    result_->flush();
+  } catch (...) {
+  }
+  throw IoError(msg);
 }
 
 double RunFiles::wall_s() const {
@@ -135,7 +155,13 @@ double RunFiles::wall_s() const {
 }
 
 void RunFiles::after_step(const Engine& e, long step, double time, const std::function<void(DriverState&)>& save) {
-  if (snap_every_ > 0 && step % snap_every_ == 0) snapshots_->write(e, step, time);
+  if (snap_every_ > 0 && step % snap_every_ == 0) {
+    try {
+      snapshots_->write(e, step, time);
+    } catch (const IoError& err) {
+      output_failed(err);
+    }
+  }
   const bool stop = stop_requested() || (stop_step_ >= 0 && step >= stop_step_);
   bool due = stop || (ckpt_every_ > 0 && step % ckpt_every_ == 0);
   if (!due && opt_.checkpoint_wall > 0)
@@ -174,17 +200,7 @@ void RunFiles::write_checkpoint_now(const Engine& e, long step, double time,
   try {
     write_checkpoint(checkpoint_, c);
   } catch (const IoError& err) {
-    const std::string msg = std::string(err.what()) + "; " +
-                            (last_good_time_ >= 0 ? "the last good checkpoint " + checkpoint_ + " (t = " +
-                                                        fmt(last_good_time_) + " s) is kept"
-                                                  : std::string("no earlier checkpoint exists"));
-    try {  // best effort: the disk that failed may refuse this too
-      result_->attr("/", "status", "failed");
-      result_->attr("/", "error", msg);
-      result_->flush();
-    } catch (...) {
-    }
-    throw IoError(msg);
+    output_failed(err);
   }
   last_good_time_ = time;
   last_checkpoint_ = std::chrono::steady_clock::now();
@@ -192,10 +208,14 @@ void RunFiles::write_checkpoint_now(const Engine& e, long step, double time,
 
 void RunFiles::finish(const Engine& e, long step, double time, const std::function<void(DriverState&)>& save) {
   if (opt_.keep_checkpoint) write_checkpoint_now(e, step, time, save);
-  result_->attr("/", "wall_time", wall_s(), "s");
-  result_->attr("/", "finished", utc_now());
-  result_->attr("/", "status", "finished");
-  result_->commit();
+  try {
+    result_->attr("/", "wall_time", wall_s(), "s");
+    result_->attr("/", "finished", utc_now());
+    result_->attr("/", "status", "finished");
+    result_->commit();
+  } catch (const IoError& err) {
+    output_failed(err);
+  }
   if (!opt_.keep_checkpoint) {
     std::remove(checkpoint_.c_str());
     std::remove((checkpoint_ + ".part").c_str());

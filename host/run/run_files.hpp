@@ -69,6 +69,9 @@ class RunFiles {
   const SnapshotWriter* snapshots() const { return snapshots_.get(); }
 
  private:
+  // Marks the result failed (as far as the disk lets it) and throws IoError with the cause and
+  // which checkpoint is left to continue from.
+  [[noreturn]] void output_failed(const IoError& err);
   void write_checkpoint_now(const Engine& e, long step, double time, const std::function<void(DriverState&)>& save);
 
   std::string job_, output_, checkpoint_;
