@@ -1,6 +1,7 @@
 #include "host/case/reader.hpp"
 
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
@@ -15,6 +16,50 @@ std::string fmt_num(double x) {
 }
 std::string field_name(const std::string& table, const std::string& key) {
   return table.empty() ? key : table + "." + key;
+}
+
+// Limits checked before the TOML parser sees a text: its recursive descent would overflow the
+// stack on arrays or inline tables nested some thousands deep (found by the fuzz test), and a
+// case file is a page of text, not megabytes.
+constexpr std::size_t kMaxCaseBytes = 1 << 20;
+constexpr int kMaxNesting = 32;
+
+// Nesting depth of [ and { outside comments and strings; throws past kMaxNesting.
+void check_nesting(const std::string& text, const std::string& name) {
+  int depth = 0, line = 1;
+  std::size_t i = 0;
+  const std::size_t n = text.size();
+  auto starts = [&](const char* q) { return text.compare(i, std::strlen(q), q) == 0; };
+  while (i < n) {
+    const char ch = text[i];
+    if (ch == '\n') {
+      ++line;
+      ++i;
+    } else if (ch == '#') {
+      while (i < n && text[i] != '\n') ++i;
+    } else if (starts("\"\"\"") || starts("\'\'\'")) {
+      const std::string close = text.substr(i, 3);
+      i += 3;
+      while (i < n && !starts(close.c_str())) {
+        if (text[i] == '\n') ++line;
+        i += (text[i] == '\\' && close[0] == '"') ? 2 : 1;
+      }
+      i += 3;
+    } else if (ch == '"' || ch == '\'') {
+      ++i;
+      while (i < n && text[i] != ch && text[i] != '\n') i += (text[i] == '\\' && ch == '"') ? 2 : 1;
+      ++i;
+    } else {
+      if (ch == '[' || ch == '{') {
+        if (++depth > kMaxNesting)
+          throw CaseError(name + ": line " + std::to_string(line) + ": arrays or inline tables nested deeper than " +
+                          std::to_string(kMaxNesting) + " levels: not a case file");
+      } else if ((ch == ']' || ch == '}') && depth > 0) {
+        --depth;
+      }
+      ++i;
+    }
+  }
 }
 }  // namespace
 
@@ -37,6 +82,10 @@ CaseReader CaseReader::from_file(const std::string& path) {
 CaseReader CaseReader::from_string(const std::string& text, const std::string& name) {
   CaseReader r;
   r.name_ = name;
+  if (text.size() > kMaxCaseBytes)
+    throw CaseError(name + ": " + std::to_string(text.size()) + " bytes, more than a case file's limit of " +
+                    std::to_string(kMaxCaseBytes) + ": not a case file");
+  check_nesting(text, name);
   try {
     std::istringstream in(text);
     r.root_ = toml::parse(in, name);
