@@ -22,3 +22,32 @@ gtest_discover_tests(segforce_tests DISCOVERY_MODE PRE_TEST TEST_SUFFIX ".t2"
   PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" TIMEOUT 600)
 gtest_discover_tests(segforce_tests DISCOVERY_MODE PRE_TEST TEST_SUFFIX ".t1"
   PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" TIMEOUT 600)
+
+# The files segforce writes, read without segforce (docs/output-format.md): h5py and xml.etree
+# with Debian's python3 (h5py, numpy), and ParaView's XDMF readers when pvpython is installed
+# (Debian's paraview; not needed by CI). Not registered when those are missing, with a message.
+find_program(SEGFORCE_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+set(_segforce_h5py 1)
+if(SEGFORCE_PYTHON3)
+  execute_process(COMMAND ${SEGFORCE_PYTHON3} -c "import h5py, numpy" RESULT_VARIABLE _segforce_h5py
+    OUTPUT_QUIET ERROR_QUIET)
+endif()
+if(SEGFORCE_PYTHON3 AND _segforce_h5py EQUAL 0)
+  foreach(_t 2 1)
+    add_test(NAME OutputFiles.H5pyAndXdmfSchema.t${_t}
+      COMMAND ${SEGFORCE_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/output_files.py $<TARGET_FILE:segforce>
+              ${CMAKE_CURRENT_BINARY_DIR}/output_files_t${_t})
+    set_tests_properties(OutputFiles.H5pyAndXdmfSchema.t${_t} PROPERTIES TIMEOUT 600
+      ENVIRONMENT "OMP_NUM_THREADS=${_t};OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE")
+  endforeach()
+else()
+  message(STATUS "segforce: no /usr/bin/python3 with h5py and numpy: the HDF5 / XDMF file checks are left out")
+endif()
+find_program(SEGFORCE_PVPYTHON pvpython)
+if(SEGFORCE_PVPYTHON)
+  add_test(NAME OutputFiles.ParaViewReadsXdmf
+    COMMAND ${SEGFORCE_PVPYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/xdmf_paraview.py $<TARGET_FILE:segforce>
+            ${CMAKE_CURRENT_BINARY_DIR}/xdmf_paraview)
+  set_tests_properties(OutputFiles.ParaViewReadsXdmf PROPERTIES TIMEOUT 600
+    ENVIRONMENT "OMP_NUM_THREADS=1;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE")
+endif()

@@ -322,19 +322,29 @@ std::string H5Input::attr_string(const std::string& object, const std::string& n
   if (a < 0) fail("no attribute " + object + "@" + name);
   hid_t type = H5Aget_type(a);
   std::string out;
-  bool ok = H5Tget_class(type) == H5T_STRING && !H5Tis_variable_str(type);
-  if (ok) {
+  bool ok = H5Tget_class(type) == H5T_STRING;
+  if (ok && H5Tis_variable_str(type) > 0) {  // as h5py writes them
+    hid_t mem = H5Tcopy(H5T_C_S1);
+    H5Tset_size(mem, H5T_VARIABLE);
+    H5Tset_cset(mem, H5Tget_cset(type));  // HDF5 converts neither ASCII <-> UTF-8
+    char* text = nullptr;
+    ok = H5Aread(a, mem, &text) >= 0;
+    if (ok && text) out = text;
+    if (text) H5free_memory(text);
+    H5Tclose(mem);
+  } else if (ok) {
     const std::size_t n = H5Tget_size(type);
     std::vector<char> buf(n + 1, '\0');
     hid_t mem = H5Tcopy(H5T_C_S1);
     H5Tset_size(mem, n);
+    H5Tset_cset(mem, H5Tget_cset(type));
     ok = H5Aread(a, mem, buf.data()) >= 0;
     H5Tclose(mem);
     out = buf.data();
   }
   H5Tclose(type);
   H5Aclose(a);
-  if (!ok) fail("attribute " + object + "@" + name + " is not a fixed-length string");
+  if (!ok) fail("attribute " + object + "@" + name + " is not a string");
   return out;
 }
 

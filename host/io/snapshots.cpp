@@ -144,12 +144,19 @@ void SnapshotWriter::write_xdmf() const {
       << attribute("contacts", "Scalar", "Node", item(f, "/particles/contacts", e.particles, 1, "Int", 4))
       << attribute("gid", "Scalar", "Node", item(f, "/particles/gid", e.particles, 1, "Int", 8));
     if (net) {
+      // ParaView's XDMF reader fails on an empty topology: a snapshot without contacts gets one
+      // zero-length segment at particle 0 with force 0, written inline (its HDF5 file stays empty).
+      const bool none = e.pairs == 0;
+      const std::string pairs = none ? "<DataItem Dimensions=\"1 2\" NumberType=\"Int\" Precision=\"8\" "
+                                       "Format=\"XML\">0 0</DataItem>"
+                                     : item(f, "/contacts/pairs", e.pairs, 2, "Int", 8);
+      const std::string force = none ? "<DataItem Dimensions=\"1\" NumberType=\"Float\" Precision=\"8\" "
+                                       "Format=\"XML\">0</DataItem>"
+                                     : item(f, "/contacts/normal_force", e.pairs, 1, "Float", 8);
       x << "    </Grid>\n    <Grid Name=\"contacts\" GridType=\"Uniform\">\n"
-        << "      <Topology TopologyType=\"Polyline\" NumberOfElements=\"" << e.pairs << "\" NodesPerElement=\"2\">"
-        << item(f, "/contacts/pairs", e.pairs, 2, "Int", 8) << "</Topology>\n"
-        << geometry
-        << attribute("normal_force", "Scalar", "Cell", item(f, "/contacts/normal_force", e.pairs, 1, "Float", 8))
-        << "    </Grid>\n";
+        << "      <Topology TopologyType=\"Polyline\" NumberOfElements=\"" << (none ? 1 : e.pairs)
+        << "\" NodesPerElement=\"2\">" << pairs << "</Topology>\n"
+        << geometry << attribute("normal_force", "Scalar", "Cell", force) << "    </Grid>\n";
     }
     x << "   </Grid>\n";
   }
