@@ -1,9 +1,9 @@
 #include "host/run/rheology.hpp"
 
 #include "host/io/h5.hpp"
+#include "host/io/run_info.hpp"
 #include "host/run/stop.hpp"
 #include "kernels/types.hpp"
-#include "segforce/version.hpp"
 
 #include <toml.hpp>
 
@@ -261,11 +261,7 @@ RheologyResult run_rheology(const RheologyCase& c, const CaseReader& resolved) {
   }
 
   H5Output out(c.output);
-  out.attr("/", "segforce_version", kVersion);
-  out.attr("/", "git_commit", kGitCommit);
-  out.attr("/", "backend", ExecSpace::name());
-  out.attr("/", "threads", static_cast<double>(concurrency()));
-  out.attr("/", "job", "rheology");
+  write_run_info(out, "segforce-result", "rheology");
   for (const auto& [key, v] : resolved.resolved()) out.attr("/case", key, v);
   std::vector<double> table;
   std::string files, messages;
@@ -320,6 +316,7 @@ RheologyResult run_rheology(const RheologyCase& c, const CaseReader& resolved) {
   write_fit(out, "/fit/phi_of_I", res.phi_fit);
   res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   out.attr("/", "wall_time", res.wall_s, "s");
+  out.attr("/", "finished", utc_now());
   out.attr("/", "status", "finished");
   out.commit();
   return res;
