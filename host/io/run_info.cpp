@@ -19,6 +19,7 @@ namespace segforce {
 namespace {
 constexpr int kFormatVersion = 1;  // docs/output-format.md; raise on incompatible changes
 
+#if !defined(KOKKOS_ENABLE_CUDA) && !defined(KOKKOS_ENABLE_HIP)
 std::string cpu_model() {
   std::ifstream in("/proc/cpuinfo");
   std::string line;
@@ -29,6 +30,7 @@ std::string cpu_model() {
     }
   return "unknown CPU";
 }
+#endif
 }  // namespace
 
 std::string device_name() {

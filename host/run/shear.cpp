@@ -386,15 +386,6 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   }
   progress.finish();
 
-  // Aliases of the accumulated values for the summary below.
-  const long prof_samples = p.prof_samples, force_steps = p.force_steps, stab_samples = p.stab_samples;
-  const double force_sum = p.force_sum, gap_sum = p.gap_sum, stab_sum = p.stab_sum, stab_fx_sum = p.stab_fx_sum,
-               top_fx_sum = p.top_fx_sum, bottom_fx_sum = p.bottom_fx_sum;
-  const std::vector<double>&sample_mu = p.sample_mu, &sample_phi = p.sample_phi, &sample_i = p.sample_i;
-  const std::vector<double>&ts_time = p.ts_time, &ts_ke = p.ts_ke, &ts_gap = p.ts_gap;
-  const std::vector<double>&sum_sxx = p.sum_sxx, &sum_syy = p.sum_syy, &sum_szz = p.sum_szz, &sum_sxz = p.sum_sxz,
-                           &sum_phi = p.sum_phi, &sum_mom = p.sum_mom, &sum_mass = p.sum_mass, &sum_count = p.sum_count;
-
   ShearResult res;
   res.wall_s = files.wall_s();
   res.steps = engine.step_count();
@@ -403,40 +394,40 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   const double t_avg = c.settle_time + 0.5 * c.shear_time;
   {
     const std::size_t block = std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(0.05 / c.sample_interval)));
-    res.steady_from = std::max(steady_from(ts_time, ts_ke, block), steady_from(ts_time, ts_gap, block));
+    res.steady_from = std::max(steady_from(p.ts_time, p.ts_ke, block), steady_from(p.ts_time, p.ts_gap, block));
   }
   res.steady_before_averaging = res.steady_from <= t_avg;
   if (!res.steady_before_averaging)
     std::fprintf(stderr, "warning: the flow became steady only at t = %.3f s, after the averaging window starts "
                          "(%.3f s); run longer (run.shear_time)\n", res.steady_from, t_avg);
-  res.mean_wall_force_ratio = force_steps ? force_sum / force_steps / (c.pressure * area) : 0;
-  res.mean_gap = force_steps ? gap_sum / force_steps : 0;
-  res.stabilising_mean = stab_samples ? stab_sum / stab_samples : 0;
-  res.stabilising_fx = stab_samples ? stab_fx_sum / stab_samples : 0;
-  res.top_wall_fx = prof_samples ? top_fx_sum / prof_samples : 0;
-  res.bottom_wall_fx = prof_samples ? bottom_fx_sum / prof_samples : 0;
-  res.sample_bulk_mu = sample_mu;
-  res.sample_bulk_phi = sample_phi;
-  res.sample_bulk_inertial = sample_i;
+  res.mean_wall_force_ratio = p.force_steps ? p.force_sum / p.force_steps / (c.pressure * area) : 0;
+  res.mean_gap = p.force_steps ? p.gap_sum / p.force_steps : 0;
+  res.stabilising_mean = p.stab_samples ? p.stab_sum / p.stab_samples : 0;
+  res.stabilising_fx = p.stab_samples ? p.stab_fx_sum / p.stab_samples : 0;
+  res.top_wall_fx = p.prof_samples ? p.top_fx_sum / p.prof_samples : 0;
+  res.bottom_wall_fx = p.prof_samples ? p.bottom_fx_sum / p.prof_samples : 0;
+  res.sample_bulk_mu = p.sample_mu;
+  res.sample_bulk_phi = p.sample_phi;
+  res.sample_bulk_inertial = p.sample_i;
 
   ShearProfiles& P = res.profiles;
   std::vector<double> zb, ub;
   double phi_b = 0, mu_b = 0, i_b = 0;
   int nb = 0;
-  for (int k = 0; k < nslab && prof_samples > 0; ++k) {
+  for (int k = 0; k < nslab && p.prof_samples > 0; ++k) {
     const double zc = (k + 0.5) * dz;
-    const double n = static_cast<double>(prof_samples);
+    const double n = static_cast<double>(p.prof_samples);
     P.z.push_back(zc);
-    P.phi.push_back(sum_phi[k] / n);
-    P.ux.push_back(sum_mass[k] > 0 ? sum_mom[k] / sum_mass[k] : 0);
-    P.sigma_xx.push_back(sum_sxx[k] / n);
-    P.sigma_yy.push_back(sum_syy[k] / n);
-    P.sigma_zz.push_back(sum_szz[k] / n);
-    P.sigma_xz.push_back(sum_sxz[k] / n);
+    P.phi.push_back(p.sum_phi[k] / n);
+    P.ux.push_back(p.sum_mass[k] > 0 ? p.sum_mom[k] / p.sum_mass[k] : 0);
+    P.sigma_xx.push_back(p.sum_sxx[k] / n);
+    P.sigma_yy.push_back(p.sum_syy[k] / n);
+    P.sigma_zz.push_back(p.sum_szz[k] / n);
+    P.sigma_xz.push_back(p.sum_sxz[k] / n);
     const double szz = P.sigma_zz.back();
     P.inertial_number.push_back(szz > 0 ? c.gammadot * d * std::sqrt(c.bed.density / szz) : 0);
     P.mu.push_back(szz > 0 ? -P.sigma_xz.back() / szz : 0);
-    P.count.push_back(sum_count[k] / n);
+    P.count.push_back(p.sum_count[k] / n);
     const bool bulk = zc - 0.5 * dz >= c.bulk_margin_d * d && zc + 0.5 * dz <= res.mean_gap - c.bulk_margin_d * d;
     if (bulk) {
       zb.push_back(zc);
@@ -463,7 +454,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   out.dataset("/profiles/sigma_xz", P.sigma_xz, 1, "Pa");
   out.dataset("/profiles/inertial_number", P.inertial_number, 1, "");
   out.dataset("/profiles/mu", P.mu, 1, "");
-  out.attr("/profiles", "samples", static_cast<double>(prof_samples));
+  out.attr("/profiles", "samples", static_cast<double>(p.prof_samples));
   out.attr("/profiles", "averaged_from", t_avg, "s");
   out.attr("/results", "steady_from", res.steady_from, "s");
   out.attr("/results", "steady_before_averaging", res.steady_before_averaging ? "yes" : "no");
@@ -479,9 +470,9 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   out.attr("/results", "top_wall_fx", res.top_wall_fx, "N");
   out.attr("/results", "bottom_wall_fx", res.bottom_wall_fx, "N");
   out.attr("/results", "stabilising_fx", res.stabilising_fx, "N");
-  out.dataset("/samples/bulk_mu", sample_mu, 1, "");
-  out.dataset("/samples/bulk_packing_fraction", sample_phi, 1, "");
-  out.dataset("/samples/bulk_inertial_number", sample_i, 1, "");
+  out.dataset("/samples/bulk_mu", p.sample_mu, 1, "");
+  out.dataset("/samples/bulk_packing_fraction", p.sample_phi, 1, "");
+  out.dataset("/samples/bulk_inertial_number", p.sample_i, 1, "");
   p.series.write(out);
   files.finish(engine, p.step, engine.time(), save);
   return res;
