@@ -13,6 +13,7 @@
 #include "host/io/checkpoint.hpp"
 #include "host/io/summary.hpp"
 #include "host/run/intruder.hpp"
+#include "host/run/settle.hpp"
 #include "host/run/shear.hpp"
 #include "host/run/stop.hpp"
 #include "tests/restart_support.hpp"
@@ -168,6 +169,29 @@ TEST(CheckpointRestart, IntruderRunContinuedAcrossItsPhasesIsBitwiseTheUninterru
   H5Input snap(default_snapshot_dir(pieces) + "/snapshot_000004.h5");
   const auto kind = snap.bytes("/particles/kind");
   EXPECT_EQ(std::count(kind.begin(), kind.end(), KIND_INTRUDER), 1);
+  remove_run(whole);
+  remove_run(pieces);
+}
+
+TEST(CheckpointRestart, SettlingRunContinuedIsBitwiseTheUninterruptedRun) {
+  const char* text = "[run]\nduration = 0.06\nsample_interval = 0.005\nprogress = false\n"
+                     "[bed]\nlength = 5\nwidth = 5\nheight = 3\nseed = 4\n";
+  const std::string whole = temp_path("segforce_ckpt_settle_whole.h5");
+  const std::string pieces = temp_path("segforce_ckpt_settle_pieces.h5");
+  remove_run(whole);
+  remove_run(pieces);
+  CaseReader reader = CaseReader::from_string(text, "ckpt_settle.toml");
+  SettleCase c = read_settle_case(reader);
+  c.progress = false;
+  c.output = whole;
+  run_settle(c, text, &reader);
+  c.output = pieces;
+  c.files.stop_at = 0.021;
+  EXPECT_THROW(run_settle(c, text, &reader), RunInterrupted);
+  c.files.restart = default_checkpoint_path(pieces);
+  c.files.stop_at = -1;
+  run_settle(c, text, &reader);
+  EXPECT_TRUE(test::same_results(whole, pieces, {"/timeseries", "/particles"}, {"/results", "/case"}));
   remove_run(whole);
   remove_run(pieces);
 }

@@ -23,26 +23,10 @@ namespace {
 // rolling and sticking contacts with history, a moving rigid group, particles crossing the
 // periodic boundary. d = 5 mm.
 SystemSpec sheared_pile() {
-  const double d = 0.005, L = 8 * d;
-  std::mt19937_64 rng(11);
-  std::uniform_real_distribution<double> u(0, 1);
-  SystemSpec s;
-  s.len[0] = s.len[1] = L;
-  s.lo[2] = -d;
-  s.len[2] = 12 * d;
-  s.control.gravity[2] = -9.81;
+  const double d = 0.005;
+  SystemSpec s = test::random_pile(8, 7, 5, 1.1, 0.2, 11, 12);
   s.control.rigid_velocity[0] = 0.05;
   s.control.rigid_velocity[2] = -0.02;
-  for (int i = 0; i < 8; ++i)
-    for (int j = 0; j < 8; ++j)
-      s.particles.push_back(test::sphere(Vec3((i + 0.5) * d, (j + 0.5) * d, 0), Vec3(0, 0, 0), 0.5 * d, 2500, FROZEN));
-  for (int k = 0; k < 5; ++k)
-    for (int i = 0; i < 7; ++i)
-      for (int j = 0; j < 7; ++j) {
-        const Vec3 x((i + 0.5 + 0.2 * u(rng)) * 1.1 * d, (j + 0.5 + 0.2 * u(rng)) * 1.1 * d, (1.05 + 1.02 * k) * d);
-        s.particles.push_back(
-            test::sphere(x, Vec3(u(rng) - 0.5, u(rng) - 0.5, -0.5 * u(rng)), 0.5 * d * (0.9 + 0.2 * u(rng)), 2500));
-      }
   for (int i = 0; i < 8; ++i)
     for (int j = 0; j < 8; ++j)
       s.particles.push_back(test::sphere(Vec3((i + 0.5) * d, (j + 0.5) * d, 6.6 * d), Vec3(0, 0, 0), 0.5 * d, 2500, RIGID));

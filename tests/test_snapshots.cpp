@@ -22,28 +22,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-SystemSpec pile(std::uint64_t seed) {
-  const double d = 0.005, L = 6 * d;
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> u(0, 1);
-  SystemSpec s;
-  s.len[0] = s.len[1] = L;
-  s.lo[2] = -d;
-  s.len[2] = 10 * d;
-  s.control.gravity[2] = -9.81;
-  for (int i = 0; i < 6; ++i)
-    for (int j = 0; j < 6; ++j)
-      s.particles.push_back(test::sphere(Vec3((i + 0.5) * d, (j + 0.5) * d, 0), Vec3(0, 0, 0), 0.5 * d, 2500, FROZEN));
-  for (int k = 0; k < 4; ++k)
-    for (int i = 0; i < 5; ++i)
-      for (int j = 0; j < 5; ++j)
-        s.particles.push_back(test::sphere(Vec3((i + 0.5 + 0.1 * u(rng)) * 1.15 * d, (j + 0.5 + 0.1 * u(rng)) * 1.15 * d,
-                                                (1.0 + 1.0 * k) * d),
-                                           Vec3(u(rng) - 0.5, u(rng) - 0.5, -u(rng)), 0.5 * d * (0.9 + 0.2 * u(rng)),
-                                           2500));
-  return s;
-}
-
 // A packed block: spheres of radius 0.45-0.55 d on a lattice of spacing 0.98 d over a frozen
 // floor, many of them overlapping from the start, and moving apart for a few steps.
 SystemSpec packed() {
@@ -116,7 +94,7 @@ TEST(ContactNetwork, NormalForceOfSpheresPressedAtRestIsHertz) {
 }
 
 TEST(Snapshots, FileHoldsTheEngineArraysByGidAndTheXdmfListsIt) {
-  SystemSpec s = pile(4);
+  SystemSpec s = test::random_pile(6, 5, 4, 1.15, 0.1, 4, 10);
   s.particles.back().flags = FLAG_INTRUDER;
   EngineConfig cfg;
   cfg.dt = 2e-6;
