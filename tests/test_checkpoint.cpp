@@ -63,11 +63,24 @@ void remove_run(const std::string& output) {
   fs::remove_all(default_snapshot_dir(output));
 }
 
+// The two result paths of a comparison (the run in one go, the run in pieces), cleared before
+// and after the test.
+struct RunPair {
+  explicit RunPair(const std::string& job)
+      : whole(temp_path("segforce_ckpt_" + job + "_whole.h5")), pieces(temp_path("segforce_ckpt_" + job + "_pieces.h5")) {
+    remove_run(whole);
+    remove_run(pieces);
+  }
+  ~RunPair() {
+    remove_run(whole);
+    remove_run(pieces);
+  }
+  const std::string whole, pieces;
+};
+
 TEST(CheckpointRestart, ShearRunContinuedTwiceIsBitwiseTheUninterruptedRun) {
-  const std::string whole = temp_path("segforce_ckpt_shear_whole.h5");
-  const std::string pieces = temp_path("segforce_ckpt_shear_pieces.h5");
-  remove_run(whole);
-  remove_run(pieces);
+  const RunPair run("shear");
+  const std::string &whole = run.whole, &pieces = run.pieces;
   CaseReader reader = CaseReader::from_string(kShearCase, "ckpt_shear.toml");
   const ShearCase base = shear_case(reader, whole);
   run_shear(base, reader);
@@ -129,8 +142,6 @@ TEST(CheckpointRestart, ShearRunContinuedTwiceIsBitwiseTheUninterruptedRun) {
       EXPECT_EQ(v, kb.driver.integers.at(k)) << k;
     }
   EXPECT_EQ(ka.driver.texts, kb.driver.texts);
-  remove_run(whole);
-  remove_run(pieces);
 }
 
 // Intruder runs: one stop while the bed is loaded (phase 0), one after the intruder went in.
@@ -141,10 +152,8 @@ TEST(CheckpointRestart, IntruderRunContinuedAcrossItsPhasesIsBitwiseTheUninterru
       "[intruder]\nsize_ratio = 2\nmeasure_time = 0.08\nmin_time = 0\ntarget_rel_error = 0\n"
       "[output]\nsnapshot_interval = 0.03\ncheckpoint_interval = 0.05\nkeep_checkpoint = true\n"
       "checkpoint_wall_interval = 0\n";
-  const std::string whole = temp_path("segforce_ckpt_intruder_whole.h5");
-  const std::string pieces = temp_path("segforce_ckpt_intruder_pieces.h5");
-  remove_run(whole);
-  remove_run(pieces);
+  const RunPair run("intruder");
+  const std::string &whole = run.whole, &pieces = run.pieces;
   CaseReader reader = CaseReader::from_string(text, "ckpt_intruder.toml");
   IntruderCase c = read_intruder_case(reader);
   c.shear.progress = false;
@@ -169,17 +178,13 @@ TEST(CheckpointRestart, IntruderRunContinuedAcrossItsPhasesIsBitwiseTheUninterru
   H5Input snap(default_snapshot_dir(pieces) + "/snapshot_000004.h5");
   const auto kind = snap.bytes("/particles/kind");
   EXPECT_EQ(std::count(kind.begin(), kind.end(), KIND_INTRUDER), 1);
-  remove_run(whole);
-  remove_run(pieces);
 }
 
 TEST(CheckpointRestart, SettlingRunContinuedIsBitwiseTheUninterruptedRun) {
   const char* text = "[run]\nduration = 0.06\nsample_interval = 0.005\nprogress = false\n"
                      "[bed]\nlength = 5\nwidth = 5\nheight = 3\nseed = 4\n";
-  const std::string whole = temp_path("segforce_ckpt_settle_whole.h5");
-  const std::string pieces = temp_path("segforce_ckpt_settle_pieces.h5");
-  remove_run(whole);
-  remove_run(pieces);
+  const RunPair run("settle");
+  const std::string &whole = run.whole, &pieces = run.pieces;
   CaseReader reader = CaseReader::from_string(text, "ckpt_settle.toml");
   SettleCase c = read_settle_case(reader);
   c.progress = false;
@@ -192,8 +197,6 @@ TEST(CheckpointRestart, SettlingRunContinuedIsBitwiseTheUninterruptedRun) {
   c.files.stop_at = -1;
   run_settle(c, text, &reader);
   EXPECT_TRUE(test::same_results(whole, pieces, {"/timeseries", "/particles"}, {"/results", "/case"}));
-  remove_run(whole);
-  remove_run(pieces);
 }
 
 TEST(CheckpointRestart, RefusesTheCheckpointOfAnotherCase) {
