@@ -132,7 +132,7 @@ std::string campaign_fit_text(const CampaignFit& f) {
 }
 
 ForceModel read_force_model(const std::string& fit_path) {
-  H5Input in(fit_path);
+  H5TableReader in(fit_path);
   const std::string g = "/fit/f_of_R";
   if (!in.exists(g)) throw IoError(fit_path + ": not a segforce fit file (no /fit/f_of_R)");
   if (in.attr_number(g, "ok") != 1) throw IoError(fit_path + ": its fit did not succeed (" + in.attr_string(g, "message") + ")");

@@ -1,6 +1,7 @@
 #include "host/campaign/runner.hpp"
 
 #include "host/io/summary.hpp"
+#include "host/run/stop.hpp"
 #include "kernels/types.hpp"
 #include "segforce/version.hpp"
 
@@ -320,6 +321,8 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
       std::fflush(o.log);
     } catch (const IoError&) {
       throw;  // an unwritable folder or full disk stops the campaign
+    } catch (const RunInterrupted&) {
+      throw;  // SIGINT / SIGTERM: finished member files stay, the rest runs when the campaign is run again
     } catch (const std::exception& e) {
       progress.finish();
       std::vector<std::size_t> rest;

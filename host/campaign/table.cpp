@@ -139,7 +139,7 @@ void write_results_table(const ResultsTable& t, const std::string& path) {
 }
 
 ResultsTable read_results_table(const std::string& path) {
-  H5Input in(path);
+  H5TableReader in(path);
   if (!in.exists("/campaign/table")) throw IoError(path + ": not a campaign results table (no /campaign/table)");
   ResultsTable t;
   const std::string g = "/campaign";

@@ -2,18 +2,18 @@
 
 namespace segforce {
 
-H5Input::H5Input(const std::string& path) : path_(path) {
+H5TableReader::H5TableReader(const std::string& path) : path_(path) {
   file_ = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
   if (file_ < 0) throw IoError("cannot open " + path + " as an HDF5 file");
 }
 
-H5Input::~H5Input() {
+H5TableReader::~H5TableReader() {
   if (file_ >= 0) H5Fclose(file_);
 }
 
-void H5Input::fail(const std::string& what) const { throw IoError(path_ + ": " + what); }
+void H5TableReader::fail(const std::string& what) const { throw IoError(path_ + ": " + what); }
 
-bool H5Input::exists(const std::string& path) const {
+bool H5TableReader::exists(const std::string& path) const {
   if (path == "/") return true;
   // every parent must exist before H5Lexists may be asked about the child
   for (std::size_t p = path.find('/', 1); p != std::string::npos; p = path.find('/', p + 1))
@@ -21,12 +21,12 @@ bool H5Input::exists(const std::string& path) const {
   return H5Lexists(file_, path.c_str(), H5P_DEFAULT) > 0;
 }
 
-bool H5Input::has_attr(const std::string& object, const std::string& name) const {
+bool H5TableReader::has_attr(const std::string& object, const std::string& name) const {
   if (!exists(object)) return false;
   return H5Aexists_by_name(file_, object.c_str(), name.c_str(), H5P_DEFAULT) > 0;
 }
 
-std::string H5Input::attr_string(const std::string& object, const std::string& name) const {
+std::string H5TableReader::attr_string(const std::string& object, const std::string& name) const {
   if (!has_attr(object, name)) fail("no attribute " + object + "@" + name);
   hid_t a = H5Aopen_by_name(file_, object.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT);
   hid_t type = H5Aget_type(a);
@@ -47,7 +47,7 @@ std::string H5Input::attr_string(const std::string& object, const std::string& n
   return out;
 }
 
-double H5Input::attr_number(const std::string& object, const std::string& name) const {
+double H5TableReader::attr_number(const std::string& object, const std::string& name) const {
   if (!has_attr(object, name)) fail("no attribute " + object + "@" + name);
   hid_t a = H5Aopen_by_name(file_, object.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT);
   hid_t type = H5Aget_type(a);
@@ -60,7 +60,7 @@ double H5Input::attr_number(const std::string& object, const std::string& name) 
   return v;
 }
 
-std::vector<double> H5Input::numbers(const std::string& path, std::size_t* cols) const {
+std::vector<double> H5TableReader::numbers(const std::string& path, std::size_t* cols) const {
   if (!exists(path)) fail("no dataset " + path);
   hid_t d = H5Dopen2(file_, path.c_str(), H5P_DEFAULT);
   hid_t s = H5Dget_space(d);
@@ -77,7 +77,7 @@ std::vector<double> H5Input::numbers(const std::string& path, std::size_t* cols)
   return v;
 }
 
-std::vector<std::string> H5Input::strings(const std::string& path) const {
+std::vector<std::string> H5TableReader::strings(const std::string& path) const {
   if (!exists(path)) fail("no dataset " + path);
   hid_t d = H5Dopen2(file_, path.c_str(), H5P_DEFAULT);
   hid_t type = H5Dget_type(d);

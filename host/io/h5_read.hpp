@@ -8,12 +8,12 @@
 
 namespace segforce {
 
-class H5Input {
+class H5TableReader {
  public:
-  explicit H5Input(const std::string& path);
-  ~H5Input();
-  H5Input(const H5Input&) = delete;
-  H5Input& operator=(const H5Input&) = delete;
+  explicit H5TableReader(const std::string& path);
+  ~H5TableReader();
+  H5TableReader(const H5TableReader&) = delete;
+  H5TableReader& operator=(const H5TableReader&) = delete;
 
   bool exists(const std::string& path) const;  // a group or dataset
   bool has_attr(const std::string& object, const std::string& name) const;

@@ -1,5 +1,6 @@
 #include "host/run/intruder.hpp"
 
+#include "host/run/stop.hpp"
 #include "kernels/intruder_stats.hpp"
 #include "segforce/version.hpp"
 
@@ -112,6 +113,16 @@ std::string check_system(const Engine& e, const std::vector<Diagnostics>& d, ind
     return ex.what();
   }
   return {};
+}
+
+// Intruder runs keep no checkpoint yet (their batched phases have none): a stop request (SIGINT,
+// SIGTERM) ends the run without a result; a campaign resumes from its finished member files.
+void stop_if_requested(double t) {
+  if (stop_requested())
+    throw RunInterrupted("stopped by signal " + std::to_string(stop_signal()) + " at t = " + std::to_string(t) +
+                             " s; intruder runs keep no checkpoint, so this run wrote no result (a campaign "
+                             "continues from its finished members when run again)",
+                         "", t);
 }
 
 EngineConfig engine_config(const ShearCase& sc) {
@@ -309,6 +320,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
       for (index_t s = 0; s < S; ++s)
         if (out[s].error.empty()) out[s].error = check_system(a, diag, s);
       progress.update(a.time(), a.step_count());
+      stop_if_requested(a.time());
     }
   }
   for (index_t s = 0; s < S; ++s) {
@@ -475,6 +487,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
         --active;
       }
       progress.update(t_phase_a + b.time(), b.step_count());
+      stop_if_requested(t_phase_a + b.time());
     }
     for (std::size_t k = 0; k < S; ++k) {
       Measurement& mk = m[k];
@@ -502,6 +515,11 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
 
 IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
   const ShearCase& sc = c.shear;
+  const OutputOptions& o = sc.files;
+  if (!o.restart.empty() || o.stop_at >= 0 || o.snapshot_interval > 0 || o.checkpoint_interval > 0 || o.keep_checkpoint)
+    throw CaseError("intruder runs write no snapshots or checkpoints yet and cannot be restarted: "
+                    "output.snapshot_interval, output.checkpoint_interval, output.keep_checkpoint, --restart and "
+                    "--stop-at are for settle and shear runs (docs/output-format.md)");
   Progress progress(sc.settle_time + sc.shear_time + c.settle_in_time + c.measure_time, sc.particles, sc.progress);
   const std::vector<ShearedBed> beds = shear_beds({sc}, progress);
   if (!beds[0].error.empty()) throw std::runtime_error(beds[0].error);

@@ -2,15 +2,16 @@
 
 #include "host/control/controller.hpp"
 #include "host/io/h5.hpp"
+#include "host/io/series.hpp"
 #include "host/run/progress.hpp"
 #include "host/run/settle.hpp"
-#include "segforce/version.hpp"
 
 #include <Eigen/Dense>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 
 namespace segforce {
 
@@ -47,7 +48,8 @@ ShearCase read_shear_case(CaseReader& r) {
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
   c.slab_d = r.number("numerics", "slab", 1.0, "d", Range::closed(0.05, 100));
   c.bulk_margin_d = r.number("numerics", "bulk_margin", 3.0, "d", Range::nonnegative());
-  r.reject_unknown({"run", "bed", "material", "gravity", "shear", "numerics", "rheology", "intruder"});
+  c.files = read_output_options(r);
+  r.reject_unknown({"run", "bed", "material", "gravity", "shear", "numerics", "rheology", "intruder", "output"});
   c.bed.length = c.length_d * c.bed.d;
   c.bed.width = c.width_d * c.bed.d;
   const double r_min = 0.5 * c.bed.d * (1 - c.bed.polydispersity);
@@ -157,31 +159,87 @@ ServoWallTerm::Params servo_params(const ShearCase& c, double wall_mass, bool sh
   return sp;
 }
 
+Controller shear_controller(const ShearCase& c, double wall_mass, bool shearing, double z_wall, double vz,
+                            ServoWallTerm*& servo) {
+  Controller ctl;
+  ctl.add(0, std::make_unique<GravityTerm>(c.g));
+  auto lid = std::make_unique<ServoWallTerm>(servo_params(c, wall_mass, shearing), z_wall, vz);
+  servo = lid.get();
+  ctl.add(0, std::move(lid));
+  if (shearing && c.stabilise) ctl.add(0, std::make_unique<StabilisingTerm>(c.gammadot, c.tau_s, 0.0));
+  return ctl;
+}
+
+namespace {
+
+// What the shear run carries from step to step besides the engine: the driver part of its
+// checkpoint. Every field is listed once in fields().
+struct ShearProgress {
+  explicit ShearProgress(int nslab)
+      : sum_sxx(nslab), sum_syy(nslab), sum_szz(nslab), sum_sxz(nslab), sum_phi(nslab), sum_mom(nslab),
+        sum_mass(nslab), sum_count(nslab) {}
+  long step = 0;
+  std::vector<double> controller;  // Controller::state
+  std::string rng, last_warning;
+  // Accumulated (over profile samples) stresses, velocities and volumes per slab.
+  std::vector<double> sum_sxx, sum_syy, sum_szz, sum_sxz, sum_phi, sum_mom, sum_mass, sum_count;
+  long prof_samples = 0, force_steps = 0, stab_samples = 0;
+  double force_sum = 0, gap_sum = 0, stab_sum = 0, stab_fx_sum = 0, top_fx_sum = 0, bottom_fx_sum = 0;
+  std::vector<double> sample_mu, sample_phi, sample_i;  // bulk values per profile sample
+  std::vector<double> ts_time, ts_ratio, ts_gap, ts_ke;  // shear phase, for the steady-state detector
+  SeriesSet series{{{"/timeseries/time", "s"},
+                    {"/timeseries/wall_height", "m"},
+                    {"/timeseries/wall_force_ratio", ""},
+                    {"/timeseries/kinetic_energy", "J"},
+                    {"/timeseries/contacts", ""},
+                    {"/timeseries/shearing", ""}}};
+
+  template <class A>
+  void fields(A& a) {
+    a("step", step);
+    a("controller", controller);
+    a("rng", rng);
+    a("last_warning", last_warning);
+    a("sum_sxx", sum_sxx);
+    a("sum_syy", sum_syy);
+    a("sum_szz", sum_szz);
+    a("sum_sxz", sum_sxz);
+    a("sum_phi", sum_phi);
+    a("sum_mom", sum_mom);
+    a("sum_mass", sum_mass);
+    a("sum_count", sum_count);
+    a("prof_samples", prof_samples);
+    a("force_steps", force_steps);
+    a("stab_samples", stab_samples);
+    a("force_sum", force_sum);
+    a("gap_sum", gap_sum);
+    a("stab_sum", stab_sum);
+    a("stab_fx_sum", stab_fx_sum);
+    a("top_fx_sum", top_fx_sum);
+    a("bottom_fx_sum", bottom_fx_sum);
+    a("sample_mu", sample_mu);
+    a("sample_phi", sample_phi);
+    a("sample_i", sample_i);
+    a("ts_time", ts_time);
+    a("ts_ratio", ts_ratio);
+    a("ts_gap", ts_gap);
+    a("ts_ke", ts_ke);
+    series.fields(a);
+  }
+};
+
+}  // namespace
+
 ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   std::mt19937_64 rng(static_cast<std::uint64_t>(c.seed));
   const double d = c.bed.d;
   const double H0 = c.height_d * d;
   const double area = c.bed.length * c.bed.width;
   ShearCell cell = build_shear_cell(c, rng);
+  const ServoWallTerm::Params sp = servo_params(c, cell.wall_mass, false);
 
-  EngineConfig cfg;
-  cfg.dt = c.dt;
-  cfg.skin = c.skin_d * d;
-  Engine engine(cfg, MaterialTable({c.material}), {cell.spec});
-
-  Controller ctl;
-  ctl.add(0, std::make_unique<GravityTerm>(c.g));
-  ServoWallTerm::Params sp = servo_params(c, cell.wall_mass, false);
-  auto servo_owned = std::make_unique<ServoWallTerm>(sp, cell.z_wall);
-  ServoWallTerm* servo = servo_owned.get();
-  ctl.add(0, std::move(servo_owned));
-
-  H5Output out(c.output);
-  out.attr("/", "segforce_version", kVersion);
-  out.attr("/", "git_commit", kGitCommit);
-  out.attr("/", "backend", ExecSpace::name());
-  out.attr("/", "threads", static_cast<double>(concurrency()));
-  for (const auto& [k, v] : resolved.resolved()) out.attr("/case", k, v);
+  RunFiles files("shear", c.output, c.files, resolved, c.dt);
+  H5Output& out = files.result();
   out.attr("/case", "dt", c.dt, "s");
   out.attr("/case", "particles", static_cast<double>(c.particles));
   out.attr("/case", "wall_mass", sp.mass, "kg");
@@ -192,6 +250,35 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   const long prof_every = std::max(1L, std::lround(c.profile_interval / c.dt));
   const int nslab = std::max(1, static_cast<int>(std::ceil((H0 + 2 * d) / (c.slab_d * d))));
   const double dz = c.slab_d * d;
+  ShearProgress p(nslab);
+
+  // A restart continues with the checkpoint's particles (the pour above is then only the box).
+  std::optional<Checkpoint> restart = files.take_restart();
+  if (restart) cell.spec.particles = particles_of(restart->engine, 0);
+  EngineConfig cfg;
+  cfg.dt = c.dt;
+  cfg.skin = c.skin_d * d;
+  Engine engine(cfg, MaterialTable({c.material}), {cell.spec});
+  ServoWallTerm* servo = nullptr;
+  Controller ctl;
+  if (restart) {
+    StateReader read(restart->driver);
+    p.fields(read);
+    engine.restore(restart->engine);
+    set_rng(rng, p.rng);
+    ctl = shear_controller(c, cell.wall_mass, p.step >= n_settle, 0, 0, servo);
+    ctl.set_state(p.controller);
+  } else {
+    ctl = shear_controller(c, cell.wall_mass, false, cell.z_wall, 0, servo);
+    files.start(engine, 0, engine.time());
+  }
+  auto save = [&](DriverState& ds) {
+    p.controller = ctl.state();
+    p.rng = rng_text(rng);
+    StateWriter write(ds);
+    p.fields(write);
+  };
+
   Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::shear::profile_spec", 1);
   {
     auto h = Kokkos::create_mirror_view(pspec);
@@ -202,61 +289,41 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   ProfileView acc("segforce::shear::profile_acc", 1, nslab, profile::NCOL);
   auto acc_h = Kokkos::create_mirror_view(acc);
 
-  // Accumulated (over profile samples) stresses, velocities and volumes per slab.
-  std::vector<double> sum_sxx(nslab), sum_syy(nslab), sum_szz(nslab), sum_sxz(nslab), sum_phi(nslab), sum_mom(nslab),
-      sum_mass(nslab), sum_count(nslab);
-  long prof_samples = 0, force_steps = 0;
-  double force_sum = 0, gap_sum = 0;
-  double stab_sum = 0, stab_fx_sum = 0, top_fx_sum = 0, bottom_fx_sum = 0;
-  std::vector<double> sample_mu, sample_phi, sample_i;
-  long stab_samples = 0;
-  std::vector<double> ts_time, ts_ratio, ts_gap, ts_ke;
-
   Progress progress(c.settle_time + c.shear_time, static_cast<long>(engine.state().size()), c.progress);
-  std::string last_warning;
   const long n_total = n_settle + n_shear;
-  double m_bed = 0;
-  for (long step = 0; step < n_total; ++step) {
-    if (step == n_settle) {
-      // Start the shear: the wall moves at gammadot H, the stabilising force switches on.
-      auto s2 = std::make_unique<ServoWallTerm>(servo_params(c, cell.wall_mass, true), servo->height(),
-                                                servo->velocity());
-      servo = s2.get();
-      Controller next;
-      next.add(0, std::make_unique<GravityTerm>(c.g));
-      next.add(0, std::move(s2));
-      if (c.stabilise) next.add(0, std::make_unique<StabilisingTerm>(c.gammadot, c.tau_s, 0.0));
-      ctl = std::move(next);
-    }
+  const long first_step = p.step;
+  for (long step = p.step; step < n_total; ++step) {
+    // Start the shear: the wall moves at gammadot H, the stabilising force switches on.
+    if (step == n_settle) ctl = shear_controller(c, cell.wall_mass, true, servo->height(), servo->velocity(), servo);
     ctl.update(engine, c.dt);
     engine.step();
     const bool shearing = step >= n_settle;
     // The servo reads the bed force every step; average all of them over the window (a sampled
     // average would add the force's large fluctuations as noise).
     if (step >= n_settle + n_shear / 2) {
-      force_sum += servo->last_force();
-      gap_sum += servo->height();
-      ++force_steps;
+      p.force_sum += servo->last_force();
+      p.gap_sum += servo->height();
+      ++p.force_steps;
     }
     if ((step + 1) % ts_every == 0) {
       const auto diag = engine.diagnostics();
       const std::string warn = engine.check(diag);
-      if (!warn.empty() && warn != last_warning) std::fprintf(stderr, "\nwarning: %s", warn.c_str());
-      last_warning = warn;
+      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s", warn.c_str());
+      p.last_warning = warn;
       const double ratio = servo->last_force() / (c.pressure * area);
-      out.append("/timeseries/time", engine.time(), "s");
-      out.append("/timeseries/wall_height", servo->height(), "m");
-      out.append("/timeseries/wall_force_ratio", ratio, "");
-      out.append("/timeseries/kinetic_energy", diag[0].kinetic_translational + diag[0].kinetic_rotational, "J");
-      out.append("/timeseries/contacts", diag[0].contacts, "");
-      out.append("/timeseries/shearing", shearing ? 1.0 : 0.0, "");
+      p.series.append("/timeseries/time", engine.time());
+      p.series.append("/timeseries/wall_height", servo->height());
+      p.series.append("/timeseries/wall_force_ratio", ratio);
+      p.series.append("/timeseries/kinetic_energy", diag[0].kinetic_translational + diag[0].kinetic_rotational);
+      p.series.append("/timeseries/contacts", diag[0].contacts);
+      p.series.append("/timeseries/shearing", shearing ? 1.0 : 0.0);
       if (shearing) {
-        ts_time.push_back(engine.time());
-        ts_ratio.push_back(ratio);
-        ts_gap.push_back(servo->height());
-        ts_ke.push_back(diag[0].kinetic_translational);
+        p.ts_time.push_back(engine.time());
+        p.ts_ratio.push_back(ratio);
+        p.ts_gap.push_back(servo->height());
+        p.ts_ke.push_back(diag[0].kinetic_translational);
       }
-      progress.update(engine.time(), engine.step_count());
+      progress.update(engine.time(), engine.step_count() - first_step);
     }
     // Profiles over the second half of the shear phase (see steady_from below).
     if (shearing && step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
@@ -271,26 +338,25 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
         const double ux = m > 0 ? acc_h(0, k, MOM_X) / m : 0;
         const double uy = m > 0 ? acc_h(0, k, MOM_Y) / m : 0;
         const double uz = m > 0 ? acc_h(0, k, MOM_Z) / m : 0;
-        sum_sxx[k] += (acc_h(0, k, KIN_XX) - m * ux * ux + acc_h(0, k, VIR_XX)) / vol;
-        sum_syy[k] += (acc_h(0, k, KIN_YY) - m * uy * uy + acc_h(0, k, VIR_YY)) / vol;
-        sum_szz[k] += (acc_h(0, k, KIN_ZZ) - m * uz * uz + acc_h(0, k, VIR_ZZ)) / vol;
-        sum_sxz[k] += (acc_h(0, k, KIN_XZ) - m * ux * uz + 0.5 * (acc_h(0, k, VIR_XZ) + acc_h(0, k, VIR_ZX))) / vol;
-        sum_phi[k] += acc_h(0, k, VOLUME) / vol;
-        sum_mom[k] += acc_h(0, k, MOM_X);
-        sum_mass[k] += m;
-        sum_count[k] += acc_h(0, k, COUNT);
+        p.sum_sxx[k] += (acc_h(0, k, KIN_XX) - m * ux * ux + acc_h(0, k, VIR_XX)) / vol;
+        p.sum_syy[k] += (acc_h(0, k, KIN_YY) - m * uy * uy + acc_h(0, k, VIR_YY)) / vol;
+        p.sum_szz[k] += (acc_h(0, k, KIN_ZZ) - m * uz * uz + acc_h(0, k, VIR_ZZ)) / vol;
+        p.sum_sxz[k] += (acc_h(0, k, KIN_XZ) - m * ux * uz + 0.5 * (acc_h(0, k, VIR_XZ) + acc_h(0, k, VIR_ZX))) / vol;
+        p.sum_phi[k] += acc_h(0, k, VOLUME) / vol;
+        p.sum_mom[k] += acc_h(0, k, MOM_X);
+        p.sum_mass[k] += m;
+        p.sum_count[k] += acc_h(0, k, COUNT);
         mz += acc_h(0, k, MASS_Z);
         mom += acc_h(0, k, MOM_X);
         mass += m;
       }
-      m_bed = mass;
       if (c.stabilise) {
-        stab_sum += (c.gammadot * mz - mom) / c.tau_s / (mass * c.g > 0 ? mass * c.g : 1);
-        stab_fx_sum += (c.gammadot * mz - mom) / c.tau_s;
-        ++stab_samples;
+        p.stab_sum += (c.gammadot * mz - mom) / c.tau_s / (mass * c.g > 0 ? mass * c.g : 1);
+        p.stab_fx_sum += (c.gammadot * mz - mom) / c.tau_s;
+        ++p.stab_samples;
       }
-      top_fx_sum += engine.wall_force(RIGID)[0].x;
-      bottom_fx_sum += engine.wall_force(FROZEN)[0].x;
+      p.top_fx_sum += engine.wall_force(RIGID)[0].x;
+      p.bottom_fx_sum += engine.wall_force(FROZEN)[0].x;
       // this sample's bulk averages (bulk judged against the current wall height)
       double smu = 0, sphi = 0, si = 0;
       int sn = 0;
@@ -309,58 +375,59 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
         ++sn;
       }
       if (sn > 0) {
-        sample_mu.push_back(smu / sn);
-        sample_phi.push_back(sphi / sn);
-        sample_i.push_back(si / sn);
+        p.sample_mu.push_back(smu / sn);
+        p.sample_phi.push_back(sphi / sn);
+        p.sample_i.push_back(si / sn);
       }
-      ++prof_samples;
+      ++p.prof_samples;
     }
+    p.step = step + 1;
+    files.after_step(engine, p.step, engine.time(), save);
   }
   progress.finish();
-  (void)m_bed;
 
   ShearResult res;
-  res.wall_s = progress.elapsed_s();
+  res.wall_s = files.wall_s();
   res.steps = engine.step_count();
   res.particles = c.particles;
   // Averages over the second half of the shear phase.
   const double t_avg = c.settle_time + 0.5 * c.shear_time;
   {
     const std::size_t block = std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(0.05 / c.sample_interval)));
-    res.steady_from = std::max(steady_from(ts_time, ts_ke, block), steady_from(ts_time, ts_gap, block));
+    res.steady_from = std::max(steady_from(p.ts_time, p.ts_ke, block), steady_from(p.ts_time, p.ts_gap, block));
   }
   res.steady_before_averaging = res.steady_from <= t_avg;
   if (!res.steady_before_averaging)
     std::fprintf(stderr, "warning: the flow became steady only at t = %.3f s, after the averaging window starts "
                          "(%.3f s); run longer (run.shear_time)\n", res.steady_from, t_avg);
-  res.mean_wall_force_ratio = force_steps ? force_sum / force_steps / (c.pressure * area) : 0;
-  res.mean_gap = force_steps ? gap_sum / force_steps : 0;
-  res.stabilising_mean = stab_samples ? stab_sum / stab_samples : 0;
-  res.stabilising_fx = stab_samples ? stab_fx_sum / stab_samples : 0;
-  res.top_wall_fx = prof_samples ? top_fx_sum / prof_samples : 0;
-  res.bottom_wall_fx = prof_samples ? bottom_fx_sum / prof_samples : 0;
-  res.sample_bulk_mu = sample_mu;
-  res.sample_bulk_phi = sample_phi;
-  res.sample_bulk_inertial = sample_i;
+  res.mean_wall_force_ratio = p.force_steps ? p.force_sum / p.force_steps / (c.pressure * area) : 0;
+  res.mean_gap = p.force_steps ? p.gap_sum / p.force_steps : 0;
+  res.stabilising_mean = p.stab_samples ? p.stab_sum / p.stab_samples : 0;
+  res.stabilising_fx = p.stab_samples ? p.stab_fx_sum / p.stab_samples : 0;
+  res.top_wall_fx = p.prof_samples ? p.top_fx_sum / p.prof_samples : 0;
+  res.bottom_wall_fx = p.prof_samples ? p.bottom_fx_sum / p.prof_samples : 0;
+  res.sample_bulk_mu = p.sample_mu;
+  res.sample_bulk_phi = p.sample_phi;
+  res.sample_bulk_inertial = p.sample_i;
 
   ShearProfiles& P = res.profiles;
   std::vector<double> zb, ub;
   double phi_b = 0, mu_b = 0, i_b = 0;
   int nb = 0;
-  for (int k = 0; k < nslab && prof_samples > 0; ++k) {
+  for (int k = 0; k < nslab && p.prof_samples > 0; ++k) {
     const double zc = (k + 0.5) * dz;
-    const double n = static_cast<double>(prof_samples);
+    const double n = static_cast<double>(p.prof_samples);
     P.z.push_back(zc);
-    P.phi.push_back(sum_phi[k] / n);
-    P.ux.push_back(sum_mass[k] > 0 ? sum_mom[k] / sum_mass[k] : 0);
-    P.sigma_xx.push_back(sum_sxx[k] / n);
-    P.sigma_yy.push_back(sum_syy[k] / n);
-    P.sigma_zz.push_back(sum_szz[k] / n);
-    P.sigma_xz.push_back(sum_sxz[k] / n);
+    P.phi.push_back(p.sum_phi[k] / n);
+    P.ux.push_back(p.sum_mass[k] > 0 ? p.sum_mom[k] / p.sum_mass[k] : 0);
+    P.sigma_xx.push_back(p.sum_sxx[k] / n);
+    P.sigma_yy.push_back(p.sum_syy[k] / n);
+    P.sigma_zz.push_back(p.sum_szz[k] / n);
+    P.sigma_xz.push_back(p.sum_sxz[k] / n);
     const double szz = P.sigma_zz.back();
     P.inertial_number.push_back(szz > 0 ? c.gammadot * d * std::sqrt(c.bed.density / szz) : 0);
     P.mu.push_back(szz > 0 ? -P.sigma_xz.back() / szz : 0);
-    P.count.push_back(sum_count[k] / n);
+    P.count.push_back(p.sum_count[k] / n);
     const bool bulk = zc - 0.5 * dz >= c.bulk_margin_d * d && zc + 0.5 * dz <= res.mean_gap - c.bulk_margin_d * d;
     if (bulk) {
       zb.push_back(zc);
@@ -387,7 +454,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   out.dataset("/profiles/sigma_xz", P.sigma_xz, 1, "Pa");
   out.dataset("/profiles/inertial_number", P.inertial_number, 1, "");
   out.dataset("/profiles/mu", P.mu, 1, "");
-  out.attr("/profiles", "samples", static_cast<double>(prof_samples));
+  out.attr("/profiles", "samples", static_cast<double>(p.prof_samples));
   out.attr("/profiles", "averaged_from", t_avg, "s");
   out.attr("/results", "steady_from", res.steady_from, "s");
   out.attr("/results", "steady_before_averaging", res.steady_before_averaging ? "yes" : "no");
@@ -403,12 +470,11 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   out.attr("/results", "top_wall_fx", res.top_wall_fx, "N");
   out.attr("/results", "bottom_wall_fx", res.bottom_wall_fx, "N");
   out.attr("/results", "stabilising_fx", res.stabilising_fx, "N");
-  out.dataset("/samples/bulk_mu", sample_mu, 1, "");
-  out.dataset("/samples/bulk_packing_fraction", sample_phi, 1, "");
-  out.dataset("/samples/bulk_inertial_number", sample_i, 1, "");
-  out.attr("/", "wall_time", res.wall_s, "s");
-  out.attr("/", "status", "finished");
-  out.commit();
+  out.dataset("/samples/bulk_mu", p.sample_mu, 1, "");
+  out.dataset("/samples/bulk_packing_fraction", p.sample_phi, 1, "");
+  out.dataset("/samples/bulk_inertial_number", p.sample_i, 1, "");
+  p.series.write(out);
+  files.finish(engine, p.step, engine.time(), save);
   return res;
 }
 
