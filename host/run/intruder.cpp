@@ -1,5 +1,6 @@
 #include "host/run/intruder.hpp"
 
+#include "host/io/run_info.hpp"
 #include "host/run/stop.hpp"
 #include "kernels/intruder_stats.hpp"
 #include "segforce/version.hpp"
@@ -7,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
 #include <memory>
 #include <random>
 #include <stdexcept>
@@ -540,10 +542,19 @@ void write_intruder_output(const IntruderCase& c, const IntruderResult& res, con
   const ShearCase& sc = c.shear;
   const double k_sp = c.spring * (res.intruder_mass * sc.g) / sc.bed.d;  // as in measure_intruders
   H5Output out(sc.output);
-  out.attr("/", "segforce_version", kVersion);
-  out.attr("/", "git_commit", kGitCommit);
-  out.attr("/", "backend", ExecSpace::name());
-  out.attr("/", "threads", static_cast<double>(concurrency()));
+  // Run metadata of docs/output-format.md. The file is written at the end, so "started" is the
+  // end less the run's wall time; intruder runs keep no checkpoint (and so never restart).
+  write_run_info(out, "segforce-result", "intruder");
+  {
+    const std::time_t t0 = std::time(nullptr) - static_cast<std::time_t>(std::lround(res.wall_s));
+    std::tm tm{};
+    gmtime_r(&t0, &tm);
+    char buf[32];
+    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    out.attr("/", "started", std::string(buf));
+  }
+  out.attr("/", "checkpoint", "");
+  out.attr("/", "restarts", 0.0);
   for (const auto& [k, v] : resolved.resolved()) out.attr("/case", k, v);
   out.attr("/case", "dt", sc.dt, "s");
   out.attr("/case", "particles", static_cast<double>(res.particles));
@@ -589,6 +600,7 @@ void write_intruder_output(const IntruderCase& c, const IntruderResult& res, con
   out.attr(g, "intruder_mass", res.intruder_mass, "kg");
   if (extra) extra(out);
   out.attr("/", "wall_time", res.wall_s, "s");
+  out.attr("/", "finished", utc_now());
   out.attr("/", "status", "finished");
   out.commit();
 }
