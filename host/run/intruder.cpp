@@ -61,36 +61,6 @@ IntruderCase read_intruder_case(CaseReader& r) {
 
 namespace {
 
-// Host copy of system s of the engine as particle specs, in gid order.
-std::vector<ParticleSpec> snapshot(const Engine& e, index_t system) {
-  const ParticleState& s = e.state();
-  auto map = Kokkos::create_mirror_view_and_copy(HostSpace(), e.index_of_gid());
-  auto x = Kokkos::create_mirror_view_and_copy(HostSpace(), s.x);
-  auto v = Kokkos::create_mirror_view_and_copy(HostSpace(), s.v);
-  auto w = Kokkos::create_mirror_view_and_copy(HostSpace(), s.w);
-  auto r = Kokkos::create_mirror_view_and_copy(HostSpace(), s.radius);
-  auto m = Kokkos::create_mirror_view_and_copy(HostSpace(), s.mass);
-  auto mat = Kokkos::create_mirror_view_and_copy(HostSpace(), s.material);
-  auto mob = Kokkos::create_mirror_view_and_copy(HostSpace(), s.mobility);
-  auto fl = Kokkos::create_mirror_view_and_copy(HostSpace(), s.flags);
-  // gids are the creation order, so system s holds the gids [begin, end) of its range.
-  const SystemGeometry& g0 = e.geometry(system);
-  std::vector<ParticleSpec> out(g0.end - g0.begin);
-  for (index_t g = g0.begin; g < g0.end; ++g) {
-    const index_t i = map(g);
-    ParticleSpec& p = out[g - g0.begin];
-    p.x = Vec3(x(i, 0), x(i, 1), x(i, 2));
-    p.v = Vec3(v(i, 0), v(i, 1), v(i, 2));
-    p.w = Vec3(w(i, 0), w(i, 1), w(i, 2));
-    p.radius = r(i);
-    p.density = m(i) / (4.0 / 3.0 * M_PI * r(i) * r(i) * r(i));
-    p.material = mat(i);
-    p.mobility = static_cast<Mobility>(mob(i));
-    p.flags = fl(i);
-  }
-  return out;
-}
-
 // Bulk packing fraction of one profile sample of system s (slabs bulk_margin from both walls).
 double bulk_phi(const ProfileHostView& h, index_t s, double dz, double area, double z_top, double margin) {
   double sum = 0;
@@ -325,11 +295,12 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
       stop_if_requested(a.time());
     }
   }
+  const EngineState saved = a.save();  // host copy, gid order, for the beds' particle specs
   for (index_t s = 0; s < S; ++s) {
     if (!out[s].error.empty()) continue;
     out[s].z_wall = servo[s]->height();
     out[s].vz_wall = servo[s]->velocity();
-    out[s].state = snapshot(a, s);
+    out[s].state = particles_of(saved, s);
     out[s].phi = blocking_mean(phi_samples[s]);
   }
   return out;
