@@ -12,7 +12,9 @@
 #                                  SEGFORCE_BATCHES ("64 256": batches of 1e4 systems),
 #                                  SEGFORCE_TESTS (1) / SEGFORCE_TESTS_FIRST (0) /
 #                                  SEGFORCE_TEST_TIMEOUT (300), SEGFORCE_NCU (0),
-#                                  SEGFORCE_SAVE_BUILD (0), SEGFORCE_SKIP_BUILD (0)
+#                                  SEGFORCE_SAVE_BUILD (0), SEGFORCE_SKIP_BUILD (0),
+#                                  SEGFORCE_CAMPAIGN (0: 1 runs the Fig. 3a batch benchmark
+#                                  of bench/README.md, batched and one by one, after the build)
 #
 # The GPU machine is expected to have nvcc at /usr/local/cuda, CMake, g++, HDF5 and Eigen
 # (see bench/README.md); everything else travels in .device/.
@@ -86,7 +88,22 @@ case "$cmd" in
       echo "tests: rc $? at $(elapsed) s"
       grep -E 'tests passed|Failed|\*\*\*|Not Run' "$out/test.log" | tail -25
     }
+    run_campaign() {  # the Fig. 3a batch benchmark (bench/README.md, "Campaigns")
+      [ "${SEGFORCE_CAMPAIGN:-0}" = 1 ] || return 0
+      local exe=build/cuda/segforce
+      sed 's#out/bench/fig3a.h5#out/bench/fig3a_single.h5#' bench/campaign_fig3a.toml >bench/campaign_fig3a_single.toml
+      capped 300 "$exe" campaign bench/campaign_fig3a.toml --batch 512 --batch-particles 40000000 -q \
+        >"$out/campaign-batched.log" 2>&1
+      echo "campaign batched: rc $? at $(elapsed) s"
+      grep -E 'phase|^campaign|batch [0-9]' "$out/campaign-batched.log" | head -20
+      capped 150 "$exe" campaign bench/campaign_fig3a_single.toml --batch 1 --shard 1/55 -q \
+        >"$out/campaign-single.log" 2>&1
+      echo "campaign one by one: rc $? at $(elapsed) s"
+      grep -E 'phase|^campaign|batch [0-9]' "$out/campaign-single.log" | head -20
+      tar -cf "$out/campaign-tables.tar" $(find out/bench -maxdepth 1 -name "*.h5") 2>/dev/null || true
+    }
     [ "${SEGFORCE_TESTS_FIRST:-0}" != 1 ] || run_tests
+    run_campaign
     capped 60 "$bench" --copy-bandwidth --json "$out/bandwidth.json" >>"$out/bench.log" 2>&1
     grep 'copy bandwidth' "$out/bench.log" || true
     for s in ${SEGFORCE_BATCHES:-}; do
@@ -113,7 +130,7 @@ case "$cmd" in
     [ "${SEGFORCE_TESTS_FIRST:-0}" = 1 ] || run_tests
     ;;
   *)
-    sed -n '2,17p' "$0"
+    sed -n '2,19p' "$0"
     exit 2
     ;;
 esac
