@@ -525,6 +525,10 @@ int main(int argc, char** argv) {
   app.add_option("--json", json_path, "write a JSON record to this file");
   app.add_option("--write-data", data_path, "write system 0 after settling as a LIGGGHTS read_data file");
   app.add_option("--read-data", read_path, "start from this data file instead of settling (one system; --n unused)");
+  std::string scheme = "auto";
+  app.add_option("--scheme", scheme, "contact-force scheme: auto (= gather), gather, pair-once")
+      ->check(CLI::IsMember({"auto", "gather", "pair-once"}))
+      ->capture_default_str();
   app.add_flag("--no-phases", no_phases, "skip the second, phase-timed pass");
   bool copy_bandwidth = false;
   app.add_flag("--copy-bandwidth", copy_bandwidth, "only measure the device's copy bandwidth (1 GiB deep_copy)");
@@ -602,6 +606,9 @@ int main(int argc, char** argv) {
     EngineConfig cfg;
     cfg.dt = dt;
     cfg.skin = skin;
+    cfg.force_scheme = scheme == "gather" ? ForceScheme::gather
+                       : scheme == "pair-once" ? ForceScheme::pair_once
+                                               : ForceScheme::automatic;
     const auto t_setup = Clock::now();
 
     std::printf("segforce_bench  commit %s  version %s  backend %s\n", kGitCommit, kVersion, kBackend);
@@ -614,6 +621,7 @@ int main(int argc, char** argv) {
       std::printf(" (%d FCC cells, %d layers)\n", info.cells, info.layers);
     else
       std::printf(" (from %s)\n", read_path.c_str());
+    std::printf("force scheme: %s\n", scheme.c_str());
     std::printf("dt %.3g s  skin %.3g m%s\n", cfg.dt, cfg.skin > 0 ? cfg.skin : 0.1 * kD,
                 cfg.skin > 0 ? "" : " (engine default: 0.2 x median radius)");
 
@@ -768,6 +776,7 @@ int main(int argc, char** argv) {
       j["n_total"] = n_total;
       j["box_m"] = {info.L, info.L};
       j["dt_s"] = e.config().dt;
+      j["force_scheme"] = e.pair_once() ? "pair-once" : "gather";
       j["skin_m"] = e.config().skin;
       j["read_data"] = read_path;
       j["settle_steps"] = settle_steps;

@@ -2,65 +2,157 @@
 
 namespace segforce {
 
+namespace {
+
+// The body forces of a mobile particle: gravity, the stabilising force, the vertical tether.
+KOKKOS_INLINE_FUNCTION void add_body_forces(Vec3& force, const SystemControl& c, double m, const Vec3& x,
+                                            const Vec3& v, std::uint8_t flags) {
+  force += m * Vec3(c.gravity[0], c.gravity[1], c.gravity[2]);
+  if (c.stab_inv_tau > 0 && !(flags & FLAG_NO_STABILISE))
+    force.x += m * c.stab_inv_tau * (c.stab_gammadot * (x.z - c.stab_z_ref) - v.x);
+  if (flags & FLAG_TETHERED) force.z += -c.tether_k * (x.z - c.tether_z0);
+}
+
+// i's side of its pairs, loaded once per particle.
+struct Side {
+  Vec3 x, v, w;
+  double r, m;
+  std::uint8_t mob;
+  int mat;
+  index_t sys;
+};
+
+// One evaluation of pair (i, j) from i's side, as both schemes do it. The spring is this side's.
+struct PairLaw {
+  Vec3View x, v, w;
+  ScalarView radius, mass;
+  ByteView material, mobility;
+  IndexView sys;
+  GeometryView geom;
+  MaterialTable mats;
+  double dt;
+  bool sync, advance;
+
+  KOKKOS_INLINE_FUNCTION Side side(index_t i) const {
+    return Side{load(x, i), load(v, i), load(w, i), radius(i), mass(i), mobility(i), material(i), sys(i)};
+  }
+  KOKKOS_INLINE_FUNCTION PairForce operator()(const Side& a, index_t j, Vec3& spring) const {
+    PairKinematics kin;
+    kin.dx = minimum_image(geom(a.sys), a.x - load(x, j));
+    kin.vr = a.v - load(v, j);
+    kin.wi = a.w;
+    kin.wj = load(w, j);
+    kin.ri = a.r;
+    kin.rj = radius(j);
+    kin.meff = pair_mass(a.m, mass(j), a.mob, mobility(j));
+    return hertz_mindlin(mats.pair[a.mat][material(j)], kin, spring, dt, sync, advance);
+  }
+};
+
+}  // namespace
+
+void PairBuffer::reserve(slot_t slots) {
+  if (static_cast<slot_t>(touching.extent(0)) >= slots) return;
+  force = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::force"), slots);
+  torque_i = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::torque_i"), slots);
+  torque_j = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::torque_j"), slots);
+  touching = ByteView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::touching"), slots);
+}
+
+std::size_t PairBuffer::bytes() const {
+  return touching.extent(0) * (9 * sizeof(double) + sizeof(std::uint8_t));
+}
+
 void compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
-                    const ControlView& control, const ForceParams& params, bool advance_springs) {
+                    const ControlView& control, const ForceParams& params, bool advance_springs,
+                    const PairBuffer* pairs) {
+  const PairLaw law{state.x,        state.v,   state.w, state.radius,     state.mass,           state.material,
+                    state.mobility, state.system, geom, params.materials, params.dt, params.synchronised,
+                    advance_springs};
   auto x = state.x;
   auto v = state.v;
-  auto w = state.w;
   auto f = state.f;
   auto t = state.t;
-  auto radius = state.radius;
   auto mass = state.mass;
-  auto material = state.material;
   auto mobility = state.mobility;
   auto flags = state.flags;
   auto sys = state.system;
   auto offset = list.offset;
   auto idx = list.idx;
   auto hist = list.xi;
-  const MaterialTable mats = params.materials;
-  const double dt = params.dt;
-  const bool sync = params.synchronised;
   const bool advance = advance_springs;
 
-  Kokkos::parallel_for(
-      "segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
-        const index_t s = sys(i);
-        const SystemGeometry& g = geom(s);
-        const Vec3 xi_ = load(x, i);
-        const Vec3 vi = load(v, i);
-        const Vec3 wi = load(w, i);
-        const double ri = radius(i);
-        const double mi = mass(i);
-        const std::uint8_t mob_i = mobility(i);
-        const int mat_i = material(i);
-        Vec3 force, torque;
-        for (slot_t k = offset(i); k < offset(i + 1); ++k) {
-          const index_t j = idx(k);
-          Vec3 spring = load(hist, k);
-          if (mob_i != MOBILE && mobility(j) != MOBILE) continue;  // wall against wall: no contact law
-          PairKinematics kin;
-          kin.dx = minimum_image(g, xi_ - load(x, j));
-          kin.vr = vi - load(v, j);
-          kin.wi = wi;
-          kin.wj = load(w, j);
-          kin.ri = ri;
-          kin.rj = radius(j);
-          kin.meff = pair_mass(mi, mass(j), mob_i, mobility(j));
-          const PairForce pf = hertz_mindlin(mats.pair[mat_i][material(j)], kin, spring, dt, sync, advance);
-          if (advance) store(hist, k, spring);
-          if (pf.touching) {
-            force += pf.force;
-            torque += pf.torque;
+  if (pairs == nullptr) {
+    Kokkos::parallel_for(
+        "segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
+          const Side a = law.side(i);
+          Vec3 force, torque;
+          for (slot_t k = offset(i); k < offset(i + 1); ++k) {
+            const index_t j = idx(k);
+            if (a.mob != MOBILE && mobility(j) != MOBILE) continue;  // wall against wall: no contact law
+            Vec3 spring = load(hist, k);
+            const PairForce pf = law(a, j, spring);
+            if (advance) store(hist, k, spring);
+            if (pf.touching) {
+              force += pf.force;
+              torque += pf.torque;
+            }
           }
+          if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, a.v, flags(i));
+          store(f, i, force);
+          store(t, i, torque);
+        });
+    return;
+  }
+
+  // Pair-once: 1. each pair from its owner (the lower gid: a suffix of its slots), into the slot; the partner's
+  // spring is the exact negative of the owner's, as its own evaluation would leave it (zeros
+  // stay +0.0: both sides' updates only ever give +0.0 for a zero component).
+  auto mirror = list.mirror;
+  auto owned = list.owned;
+  auto pf_force = pairs->force;
+  auto pf_ti = pairs->torque_i;
+  auto pf_tj = pairs->torque_j;
+  auto touching = pairs->touching;
+  Kokkos::parallel_for(
+      "segforce::compute_forces::pairs", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
+        const Side a = law.side(i);
+        for (slot_t k = owned(i); k < offset(i + 1); ++k) {
+          const index_t j = idx(k);
+          if (a.mob != MOBILE && mobility(j) != MOBILE) {
+            touching(k) = 0;
+            continue;
+          }
+          Vec3 spring = load(hist, k);
+          const PairForce pf = law(a, j, spring);
+          if (advance) {
+            store(hist, k, spring);
+            store(hist, mirror(k), Vec3() - spring);  // 0 - s: +0.0 where s is a zero, as j's own update
+          }
+          touching(k) = pf.touching ? 1 : 0;
+          store(pf_force, k, pf.force);
+          store(pf_ti, k, pf.torque);
+          store(pf_tj, k, pf.torque_j);
         }
-        if (mob_i == MOBILE) {
-          const SystemControl& c = control(s);
-          force += mi * Vec3(c.gravity[0], c.gravity[1], c.gravity[2]);
-          if (c.stab_inv_tau > 0 && !(flags(i) & FLAG_NO_STABILISE))
-            force.x += mi * c.stab_inv_tau * (c.stab_gammadot * (xi_.z - c.stab_z_ref) - vi.x);
-          if (flags(i) & FLAG_TETHERED) force.z += -c.tether_k * (xi_.z - c.tether_z0);
+      });
+  // 2. every particle gathers in its slot order (the gather scheme's order): +F of its own
+  // pairs, -F of its partners' (a + (-b) is a - b exactly).
+  Kokkos::parallel_for(
+      "segforce::compute_forces::gather", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
+        Vec3 force, torque;
+        const slot_t split = owned(i);
+        for (slot_t k = offset(i); k < split; ++k) {  // partners of lower gid: their pairs
+          const slot_t m = mirror(k);
+          if (!touching(m)) continue;
+          force -= load(pf_force, m);
+          torque += load(pf_tj, m);
         }
+        for (slot_t k = split; k < offset(i + 1); ++k) {  // its own pairs
+          if (!touching(k)) continue;
+          force += load(pf_force, k);
+          torque += load(pf_ti, k);
+        }
+        if (mobility(i) == MOBILE) add_body_forces(force, control(sys(i)), mass(i), load(x, i), load(v, i), flags(i));
         store(f, i, force);
         store(t, i, torque);
       });

@@ -2,10 +2,32 @@
 // Force evaluation: every particle gathers its own contact force and torque over its gid-ordered
 // neighbour slots (no atomics, so sums are bitwise reproducible), then adds the body forces its
 // system's controls ask for: gravity, the stabilising force and the vertical tether.
-#include "kernels/hertz_mindlin.hpp"
-#include "kernels/neighbors.hpp"
+//
+// Two schemes, one result. `gather` evaluates each pair from both sides (the contact law is
+// written so that the two evaluations are exact negatives). `pair-once` evaluates each pair
+// once, from the side of the lower gid, into per-slot storage, then every particle gathers
+// +F from the pairs it owns and -F from the mirror slots of the others, in the same slot order:
+// the same sums of the same numbers, so both schemes give bitwise the same forces and springs
+// (tests/test_determinism.cpp, ForceSchemes.PairOnceEqualsGatherBitwise), and pair-once does
+// half the contact-law work for ~100 bytes more per neighbour slot. Measured on the 2-core
+// development VM (bench/RESULTS.md, "Force schemes"), pair-once was not faster: its pair pass
+// for half the pairs took as long as the gather scheme's pass over all of them (the scattered
+// per-slot stores and the mirror writes), and its gather pass came on top. So `automatic` is
+// gather on every backend; pair-once stays selectable (EngineConfig::force_scheme,
+// segforce_bench --scheme) for machines where the contact law dominates more.
+enum class ForceScheme { automatic, gather, pair_once };
 
-namespace segforce {
+// Per-slot results of the pair-once scheme, written for the slots a particle owns (partner
+// gid above its own), read through NeighborList::mirror for the others.
+struct PairBuffer {
+  Vec3View force;     // on the owner, N
+  Vec3View torque_i;  // on the owner, N m
+  Vec3View torque_j;  // on the partner, N m
+  ByteView touching;  // 1: the pair touches (0: no contribution, as a skipped slot)
+  // Sizes the buffer for `slots` slots (keeps it when large enough).
+  void reserve(slot_t slots);
+  std::size_t bytes() const;
+};
 
 struct ForceParams {
   MaterialTable materials;
@@ -13,8 +35,10 @@ struct ForceParams {
   bool synchronised = true;
 };
 
+// `pairs` null: the gather scheme; else the pair-once scheme (needs list.mirror, sized buffer).
 void compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
-                    const ControlView& control, const ForceParams& params, bool advance_springs = true);
+                    const ControlView& control, const ForceParams& params, bool advance_springs = true,
+                    const PairBuffer* pairs = nullptr);
 
 // Reduced mass of a pair: the mobile particle's mass against a frozen or rigid partner.
 KOKKOS_INLINE_FUNCTION double pair_mass(double mi, double mj, std::uint8_t mob_i, std::uint8_t mob_j) {

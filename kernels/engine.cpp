@@ -37,6 +37,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   force_params_.materials = materials;
   force_params_.dt = config_.dt;
   force_params_.synchronised = config_.synchronised;
+  pair_once_ = config_.force_scheme == ForceScheme::pair_once;  // automatic: gather (contact_forces.hpp)
 
   const index_t S = static_cast<index_t>(systems.size());
   index_t n = 0;
@@ -178,7 +179,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   tether_plan_ = ReductionPlan::make(tether_ranges);
 
   rebuild();
-  compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/false);
+  compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/false, pair_buffer());
 }
 
 void Engine::push_controls() {
@@ -192,6 +193,10 @@ void Engine::rebuild() {
   sort_by_cell(state_, scratch_, bins_, geom_, nsystems());
   std::swap(list_, old_list_);
   build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.gid, list_);
+  if (pair_once_) {
+    build_mirror_slots(state_, list_);
+    pairs_.reserve(static_cast<slot_t>(list_.idx.extent(0)));
+  }
   map_gids(state_.gid, index_of_gid_, state_.size());
   ++rebuilds_;
   Kokkos::Profiling::popRegion();
@@ -202,7 +207,7 @@ void Engine::step() {
   kick_drift(state_, geom_, control_, dt);
   const double half_skin = 0.5 * config_.skin;
   if (max_displacement2(state_, bins_, geom_) > half_skin * half_skin) rebuild();
-  compute_forces(state_, list_, geom_, control_, force_params_);
+  compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer());
   kick(state_, dt);
   ++step_;
 }
@@ -530,8 +535,10 @@ std::size_t Engine::device_bytes() const {
     return bytes(p.x) + bytes(p.v) + bytes(p.w) + bytes(p.f) + bytes(p.t) + bytes(p.radius) + bytes(p.mass) +
            bytes(p.inertia) + bytes(p.material) + bytes(p.mobility) + bytes(p.flags) + bytes(p.system) + bytes(p.gid);
   };
-  auto list_bytes = [&](const NeighborList& l) { return bytes(l.offset) + bytes(l.idx) + bytes(l.xi); };
-  return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) +
+  auto list_bytes = [&](const NeighborList& l) {
+    return bytes(l.offset) + bytes(l.idx) + bytes(l.xi) + bytes(l.mirror) + bytes(l.owned);
+  };
+  return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
          bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(index_of_gid_);
 }

@@ -21,6 +21,9 @@ struct EngineConfig {
   bool synchronised = true;  // Vyas et al. 2025 velocity split (see hertz_mindlin.hpp)
   double large_ratio = 1.6;  // a particle is "large" above large_ratio x its system's median radius
   double overlap_warn = 0.01, overlap_stop = 0.05;  // max overlap / radius thresholds
+  // Contact-force scheme (contact_forces.hpp): automatic is gather (measured faster here on
+  // CPUs; GPUs not measured yet). Both schemes give the same trajectory.
+  ForceScheme force_scheme = ForceScheme::automatic;
 };
 
 struct ParticleSpec {
@@ -124,6 +127,8 @@ class Engine {
   const ParticleState& state() const { return state_; }
   ParticleState& state() { return state_; }
   const NeighborList& neighbors() const { return list_; }
+  // The force scheme in use: pair-once (true) or gather.
+  bool pair_once() const { return pair_once_; }
   const IndexView& index_of_gid() const { return index_of_gid_; }
   index_t nsystems() const { return static_cast<index_t>(geom_host_.size()); }
   const SystemGeometry& geometry(index_t s) const { return geom_host_[s]; }
@@ -145,6 +150,9 @@ class Engine {
   ParticleState state_, scratch_;
   CellBins bins_;
   NeighborList list_, old_list_;
+  bool pair_once_ = false;  // the force scheme in use (config_.force_scheme resolved)
+  PairBuffer pairs_;        // pair-once only
+  const PairBuffer* pair_buffer() const { return pair_once_ ? &pairs_ : nullptr; }
   IndexView index_of_gid_;
   ReductionPlan all_plan_, rigid_plan_, frozen_plan_, tether_plan_;
   long step_ = 0, rebuilds_ = 0;

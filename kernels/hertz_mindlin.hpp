@@ -84,8 +84,9 @@ struct PairKinematics {
 };
 
 struct PairForce {
-  Vec3 force;   // on i
-  Vec3 torque;  // on i
+  Vec3 force;     // on i
+  Vec3 torque;    // on i
+  Vec3 torque_j;  // on j: exactly the torque j's own evaluation of the pair gives (pair-once scheme)
   double delta = 0;
   double normal = 0;  // N, the normal force along n (positive: pushes i away from j)
   bool touching = false;
@@ -152,7 +153,10 @@ KOKKOS_INLINE_FUNCTION PairForce hertz_mindlin(const PairConstants& c, const Pai
   }
   out.normal = fn;
   out.force = fn * n + ft;
-  out.torque = -ci * cross(n, ft);
+  const Vec3 n_x_ft = cross(n, ft);
+  out.torque = -ci * n_x_ft;
+  // j sees n' = -n and ft' = -ft, so cross(n', ft') is this same product bit for bit.
+  out.torque_j = -cj * n_x_ft;
   return out;
 }
 

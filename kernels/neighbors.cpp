@@ -293,6 +293,47 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
       });
 }
 
+void build_mirror_slots(const ParticleState& state, NeighborList& list) {
+  if (static_cast<slot_t>(list.mirror.extent(0)) < static_cast<slot_t>(list.idx.extent(0)))
+    list.mirror = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::mirror"), list.idx.extent(0));
+  if (list.owned.extent(0) != static_cast<std::size_t>(state.size()))
+    list.owned = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::owned"), state.size());
+  auto offset = list.offset;
+  auto idx = list.idx;
+  auto mirror = list.mirror;
+  auto owned = list.owned;
+  auto gid = state.gid;
+  index_t missing = 0;
+  Kokkos::parallel_reduce(
+      "segforce::build_mirror_slots", Kokkos::RangePolicy<ExecSpace>(0, state.size()),
+      KOKKOS_LAMBDA(index_t i, index_t & bad) {
+        const gid_t key = gid(i);
+        slot_t first_owned = offset(i + 1);
+        for (slot_t k = offset(i + 1) - 1; k >= offset(i) && gid(idx(k)) > key; --k) first_owned = k;
+        owned(i) = first_owned;
+        for (slot_t k = offset(i); k < offset(i + 1); ++k) {
+          const index_t j = idx(k);
+          // j's slots are in ascending partner gid: binary search for i
+          slot_t lo = offset(j), hi = offset(j + 1);
+          while (lo < hi) {
+            const slot_t mid = lo + (hi - lo) / 2;
+            if (gid(idx(mid)) < key) lo = mid + 1;
+            else hi = mid;
+          }
+          if (lo < offset(j + 1) && idx(lo) == i) {
+            mirror(k) = lo;
+          } else {
+            mirror(k) = -1;
+            ++bad;
+          }
+        }
+      },
+      missing);
+  if (missing != 0)
+    throw std::logic_error("build_mirror_slots: " + std::to_string(missing) +
+                           " neighbour slots without the partner's slot (the list is not symmetric)");
+}
+
 double max_displacement2(const ParticleState& state, const CellBins& bins, const GeometryView& geom) {
   auto x = state.x;
   auto x0 = bins.x_build;

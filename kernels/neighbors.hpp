@@ -18,6 +18,10 @@ struct NeighborList {
   SlotView offset;  // size N+1: slots of particle i are [offset(i), offset(i+1))
   IndexView idx;    // partner index per slot
   Vec3View xi;      // tangential spring per slot (this side's copy), m
+  SlotView mirror;  // per slot of i with partner j: the slot of the same pair in j's list
+                    // (filled by build_mirror_slots; empty when the engine does not need it)
+  SlotView owned;   // per particle: its first slot whose partner has a higher gid (the pairs it
+                    // owns in the pair-once scheme are [owned(i), offset(i + 1)))
   slot_t slots = 0;
 };
 
@@ -57,6 +61,11 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
 // with bins.order(p) == i. `old_gid` is the gid array in the old order.
 void build_neighbor_list(const ParticleState& state, const CellBins& bins, const GeometryView& geom,
                          double skin, const NeighborList& old_list, const GidView& old_gid, NeighborList& list);
+
+// Fills list.mirror: for slot k of particle i with partner j, the slot of j whose partner is i
+// (every list is symmetric: j lists i whenever i lists j, the cut-off being symmetric), and
+// list.owned.
+void build_mirror_slots(const ParticleState& state, NeighborList& list);
 
 // Largest squared displacement (minimum image) since the last rebuild.
 double max_displacement2(const ParticleState& state, const CellBins& bins, const GeometryView& geom);

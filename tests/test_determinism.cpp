@@ -8,6 +8,7 @@
 //    force sums run over gid-ordered slots and its reductions over gid-ordered chunks that
 //    start at the system's first gid, so nothing of the other systems (nor the batch's
 //    rebuild schedule, which follows the fastest system) may change a single bit.
+#include "tests/restart_support.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -205,6 +206,48 @@ TEST(Determinism, BatchEqualsSingleBitwise) {
   bool differs = false;
   for (const Engine& e : alone) differs = differs || e.rebuild_count() != batch.rebuild_count();
   EXPECT_TRUE(differs) << "all rebuild schedules equal: the test would not exercise schedule independence";
+}
+
+
+// Reference: the gather scheme (each pair evaluated from both sides). The pair-once scheme
+// evaluates each pair once and gathers +F / -F in the same slot order, so every force, torque,
+// spring and hence the whole trajectory must be the same bit for bit (kernels/contact_forces.hpp).
+// Three systems of a batch (two materials, a frozen floor, a large intruder, a gas), one of them
+// with a tethered, stabilised particle and a rigid lid moving sideways, over 1500 steps with
+// rebuilds; compared with memcmp through the saved states (springs by gid pair included).
+TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
+  std::vector<SystemSpec> specs = {pile_system(), intruder_system(), gas_system()};
+  SystemSpec& p = specs[0];
+  p.control.stab_inv_tau = 1 / 0.02;
+  p.control.stab_gammadot = 10;
+  p.control.tether_k = 50;
+  p.control.tether_z0 = 2.5 * 0.005;
+  p.particles[40].flags = FLAG_TETHERED;
+  p.control.rigid_velocity[0] = 0.05;
+  p.control.rigid_velocity[2] = -0.02;
+  for (int i = 0; i < 5; ++i)
+    for (int j = 0; j < 5; ++j)
+      p.particles.push_back(
+          sphere(Vec3(p.lo[0] + (i + 0.6) * 1.15 * 0.005, p.lo[1] + (j + 0.6) * 1.15 * 0.005, 4.6 * 0.005), Vec3(),
+                 0.0025, 2500, RIGID));
+  const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
+  EngineConfig cfg;
+  cfg.dt = 1e-5;
+  cfg.skin = 2e-4;
+  cfg.force_scheme = ForceScheme::gather;
+  Engine gather(cfg, mats, specs);
+  cfg.force_scheme = ForceScheme::pair_once;
+  Engine once(cfg, mats, specs);
+  ASSERT_FALSE(gather.pair_once());
+  ASSERT_TRUE(once.pair_once());
+  for (int chunk = 0; chunk < 3; ++chunk) {
+    gather.run(500);
+    once.run(500);
+    const EngineState a = gather.save(), b = once.save();
+    ASSERT_TRUE(test::same_bits(a, b)) << "after " << gather.step_count() << " steps";
+    EXPECT_GT(a.springs.size() / 3, 20u) << "too few contacts with history";
+  }
+  EXPECT_GT(gather.rebuild_count(), 2);
 }
 
 }  // namespace
