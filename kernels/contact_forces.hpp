@@ -15,6 +15,13 @@
 // per-slot stores and the mirror writes), and its gather pass came on top. So `automatic` is
 // gather on every backend; pair-once stays selectable (EngineConfig::force_scheme,
 // segforce_bench --scheme) for machines where the contact law dominates more.
+#include "kernels/hertz_mindlin.hpp"
+#include "kernels/neighbors.hpp"
+
+#include <cstddef>
+
+namespace segforce {
+
 enum class ForceScheme { automatic, gather, pair_once };
 
 // Per-slot results of the pair-once scheme, written for the slots a particle owns (partner
