@@ -8,7 +8,8 @@
 // window of the shear, and for intruder runs in both of their phases.
 //
 // Cost: tiny cells (7 x 6 x 10 d, ~450 spheres) over 0.15 s: ~8,000 steps per run, each case
-// run twice (once whole, once in pieces), about 2 s per TEST at 1 thread.
+// run twice (once whole, once in pieces), about 2 s per TEST at 1 thread (the intruder run,
+// R = 1.5 in 5 x 5 x 8 d over 0.35 s, about the same).
 #include "host/case/reader.hpp"
 #include "host/io/checkpoint.hpp"
 #include "host/io/summary.hpp"
@@ -144,41 +145,131 @@ TEST(CheckpointRestart, ShearRunContinuedTwiceIsBitwiseTheUninterruptedRun) {
   EXPECT_EQ(ka.driver.texts, kb.driver.texts);
 }
 
-// Intruder runs keep no checkpoint yet (their phases are batched for campaigns and that path
-// has no checkpoint): asking an intruder run for checkpoints, snapshots, a restart or a stop
-// time must be refused up front with a message naming the fields, not ignored.
-TEST(CheckpointRestart, IntruderRunRefusesCheckpointOptions) {
-  const char* text =
-      "[run]\nsettle_time = 0.03\nshear_time = 0.04\nprofile_interval = 0.002\nprogress = false\n"
-      "[bed]\nlength = 6\nwidth = 6\nheight = 10\nseed = 1\n"
-      "[intruder]\nsize_ratio = 2\nmeasure_time = 0.08\nmin_time = 0\ntarget_rel_error = 0\n";
+// An intruder run (phase A: the bed loaded and sheared; phase B: a new engine with the intruder,
+// its settle-in and the sampled measurement with its stopping rule) stopped once in each phase
+// and continued: the result (the intruder's series, z_eq, F and their errors, the stop reason),
+// the snapshots across both phases and the final checkpoint are bitwise those of the run that
+// never stopped. The target error is loose so that the stopping rule ends the measurement (at
+// its first look, 0.25 s in) after the second restart. ~0.35 s simulated per run.
+const char* kIntruderCase =
+    "[run]\nsettle_time = 0.03\nshear_time = 0.04\nprofile_interval = 0.002\nprogress = false\n"
+    "[bed]\nlength = 5\nwidth = 5\nheight = 8\nseed = 1\n"
+    "[intruder]\nsize_ratio = 1.5\nsettle_in_time = 0.02\nmeasure_time = 0.3\nmin_time = 0\ntarget_rel_error = 0.9\n"
+    "[output]\nsnapshot_interval = 0.1\ncheckpoint_interval = 0.06\nkeep_checkpoint = true\n"
+    "checkpoint_wall_interval = 0\n";
+
+IntruderCase intruder_case(CaseReader& r, const std::string& output) {
+  IntruderCase c = read_intruder_case(r);
+  c.shear.output = output;
+  c.shear.progress = false;
+  return c;
+}
+
+TEST(CheckpointRestart, IntruderRunContinuedInBothPhasesIsBitwiseTheUninterruptedRun) {
   const RunPair run("intruder");
-  CaseReader reader = CaseReader::from_string(text, "ckpt_intruder.toml");
-  const IntruderCase base = read_intruder_case(reader);
-  const auto refused = [&](IntruderCase c) {
-    c.shear.progress = false;
-    c.shear.output = run.whole;
-    try {
-      run_intruder(c, reader);
-    } catch (const CaseError& e) {
-      const std::string m = e.what();
-      return m.find("output.checkpoint_interval") != std::string::npos && m.find("--restart") != std::string::npos;
-    }
-    return false;
-  };
+  const std::string &whole = run.whole, &pieces = run.pieces;
+  CaseReader reader = CaseReader::from_string(kIntruderCase, "ckpt_intruder.toml");
+  const IntruderCase base = intruder_case(reader, whole);
+  const IntruderResult ra = run_intruder(base, reader);
+  ASSERT_GT(ra.samples, 100);
+  EXPECT_EQ(ra.stop_reason, "target uncertainty reached") << "the test would not see the stopping rule's state";
+
   IntruderCase c = base;
-  c.shear.files.checkpoint_interval = 0.05;
-  EXPECT_TRUE(refused(c));
-  c = base;
-  c.shear.files.snapshot_interval = 0.03;
-  EXPECT_TRUE(refused(c));
-  c = base;
-  c.shear.files.restart = "some.checkpoint.h5";
-  EXPECT_TRUE(refused(c));
-  c = base;
-  c.shear.files.stop_at = 0.02;
-  EXPECT_TRUE(refused(c));
-  EXPECT_FALSE(std::filesystem::exists(run.whole));  // nothing was written
+  c.shear.output = pieces;
+  // 1. stop in phase A, inside the shear's phi-sampling window (from 0.05 s)
+  c.shear.files.stop_at = 0.055;
+  try {
+    run_intruder(c, reader);
+    FAIL() << "the run did not stop";
+  } catch (const RunInterrupted& e) {
+    EXPECT_EQ(e.checkpoint, default_checkpoint_path(pieces));
+    EXPECT_NEAR(e.time, 0.055, c.shear.dt);
+  }
+  EXPECT_FALSE(fs::exists(pieces));
+  const nlohmann::json j = summarize(pieces);
+  EXPECT_EQ(j["status"], "unfinished");
+  EXPECT_EQ(j["run"].value("interrupted_by", ""), "--stop-at");
+  EXPECT_EQ(read_checkpoint(default_checkpoint_path(pieces)).driver.texts.at("phase"), "beds");
+  // 2. continue, stop in phase B (0.07 s + 0.02 s settle-in + 0.15 s of samples)
+  c.shear.files.restart = default_checkpoint_path(pieces);
+  c.shear.files.stop_at = 0.24;
+  EXPECT_THROW(run_intruder(c, reader), RunInterrupted);
+  const Checkpoint in_b = read_checkpoint(default_checkpoint_path(pieces));
+  EXPECT_EQ(in_b.driver.texts.at("phase"), "intruders");
+  EXPECT_GT(in_b.driver.reals.at("intruders.0.series.z").size(), 100u);
+  // 3. continue to the end
+  c.shear.files.stop_at = -1;
+  const IntruderResult rb = run_intruder(c, reader);
+  ASSERT_TRUE(fs::exists(pieces));
+  const nlohmann::json done = summarize(pieces);
+  EXPECT_EQ(done["status"], "finished");
+  EXPECT_DOUBLE_EQ(done["run"].value("restarts", 0.0), 2.0);
+
+  EXPECT_EQ(ra.stop_reason, rb.stop_reason);
+  EXPECT_EQ(ra.samples, rb.samples);
+  for (auto [x, y] : {std::pair{ra.z_eq, rb.z_eq}, {ra.z_eq_err, rb.z_eq_err}, {ra.force, rb.force},
+                      {ra.force_err, rb.force_err}, {ra.f_over_buoyancy_err, rb.f_over_buoyancy_err},
+                      {ra.phi, rb.phi}, {ra.phi_err, rb.phi_err}, {ra.contact_ratio, rb.contact_ratio},
+                      {ra.slip, rb.slip}, {ra.measured_time, rb.measured_time}})
+    EXPECT_EQ(std::memcmp(&x, &y, sizeof x), 0) << x << " vs " << y;
+  EXPECT_TRUE(test::same_results(whole, pieces, {"/intruder"}, {"/results", "/case"}));
+  // Snapshots at 0 and 0.1 .. 0.3 s: phase A's bed, then the bed with the intruder.
+  const std::string snap_a = default_snapshot_dir(whole), snap_b = default_snapshot_dir(pieces);
+  int snapshots = 0;
+  for (const auto& entry : fs::directory_iterator(snap_a)) {
+    if (entry.path().extension() != ".h5") continue;
+    ++snapshots;
+    const std::string name = entry.path().filename().string();
+    EXPECT_TRUE(test::same_results(entry.path().string(), snap_b + "/" + name, {"/particles", "/box"}, {"/particles"}))
+        << name;
+  }
+  EXPECT_EQ(snapshots, 4);
+  EXPECT_EQ(read_text(snap_a + "/segforce_ckpt_intruder_whole.xmf"),
+            read_text(snap_b + "/segforce_ckpt_intruder_pieces.xmf"));
+  // The final checkpoints (kept): engine state with contact history and every driver field.
+  const Checkpoint ka = read_checkpoint(default_checkpoint_path(whole));
+  const Checkpoint kb = read_checkpoint(default_checkpoint_path(pieces));
+  EXPECT_EQ(ka.step, kb.step);
+  EXPECT_GT(ka.engine.springs.size(), 300u) << "few contacts with history";
+  EXPECT_TRUE(test::same_bits(ka.engine, kb.engine));
+  for (const auto& [k, v] : ka.driver.reals) {
+    if (k == "files.wall_s" || k == "intruders.0.result.wall_s") continue;
+    EXPECT_EQ(test::first_difference(v, kb.driver.reals.at(k)), -1) << k;
+  }
+  for (const auto& [k, v] : ka.driver.integers)
+    if (k != "files.restarts") {
+      EXPECT_EQ(v, kb.driver.integers.at(k)) << k;
+    }
+  EXPECT_EQ(ka.driver.texts, kb.driver.texts);
+}
+
+// A checkpoint of another intruder case (another seed) or of another job is refused, naming why.
+TEST(CheckpointRestart, IntruderRunRefusesTheCheckpointOfAnotherCaseOrJob) {
+  const RunPair run("intruder_other");
+  CaseReader reader = CaseReader::from_string(kIntruderCase, "ckpt_intruder.toml");
+  IntruderCase c = intruder_case(reader, run.whole);
+  c.shear.files.stop_at = 0.001;
+  EXPECT_THROW(run_intruder(c, reader), RunInterrupted);
+  const std::string ckpt = default_checkpoint_path(run.whole);
+  const std::string text(kIntruderCase);
+  CaseReader seed2 = CaseReader::from_string(std::string(text).replace(text.find("seed = 1"), 8, "seed = 2"), "s2.toml");
+  IntruderCase c2 = intruder_case(seed2, run.pieces);
+  c2.shear.files.restart = ckpt;
+  try {
+    run_intruder(c2, seed2);
+    FAIL() << "a checkpoint of another case was accepted";
+  } catch (const CaseError& e) {
+    EXPECT_NE(std::string(e.what()).find("bed.seed"), std::string::npos) << e.what();
+  }
+  CaseReader shear = CaseReader::from_string(kShearCase, "ckpt_shear.toml");
+  ShearCase s = shear_case(shear, run.pieces);
+  s.files.restart = ckpt;
+  try {
+    run_shear(s, shear);
+    FAIL() << "the checkpoint of an intruder run was accepted by a shear run";
+  } catch (const CaseError& e) {
+    EXPECT_NE(std::string(e.what()).find("intruder run"), std::string::npos) << e.what();
+  }
 }
 
 TEST(CheckpointRestart, SettlingRunContinuedIsBitwiseTheUninterruptedRun) {

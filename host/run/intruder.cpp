@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <ctime>
 #include <memory>
+#include <optional>
 #include <random>
 #include <stdexcept>
 
@@ -87,14 +88,20 @@ std::string check_system(const Engine& e, const std::vector<Diagnostics>& d, ind
   return {};
 }
 
-// Intruder runs keep no checkpoint yet (their batched phases have none): a stop request (SIGINT,
-// SIGTERM) ends the run without a result; a campaign resumes from its finished member files.
+// Phases without checkpoint hooks (a campaign's batches): a stop request (SIGINT, SIGTERM) ends
+// the batch without a result; a campaign resumes from its finished member files.
 void stop_if_requested(double t) {
   if (stop_requested())
     throw RunInterrupted("stopped by signal " + std::to_string(stop_signal()) + " at t = " + std::to_string(t) +
-                             " s; intruder runs keep no checkpoint, so this run wrote no result (a campaign "
-                             "continues from its finished members when run again)",
+                             " s; a campaign batch keeps no checkpoint, so its unfinished members wrote no result "
+                             "(the campaign continues from its finished members when run again)",
                          "", t);
+}
+
+// A bed's cell as phase A builds it (its own random stream from bed.seed).
+ShearCell bed_cell(const ShearCase& sc) {
+  std::mt19937_64 rng(static_cast<std::uint64_t>(sc.seed));
+  return build_shear_cell(sc, rng);
 }
 
 EngineConfig engine_config(const ShearCase& sc) {
@@ -145,11 +152,64 @@ SystemSpec insert_intruder(const IntruderCase& c, const ShearedBed& bed, int mat
   intr.radius = r_i;
   intr.density = rho_i;
   intr.material = material;
-  intr.flags = c.tethered ? FLAG_TETHERED : FLAG_NONE;
+  intr.flags = static_cast<std::uint8_t>(FLAG_INTRUDER | (c.tethered ? FLAG_TETHERED : FLAG_NONE));
   spec.particles.push_back(intr);  // last: its gid is the system's first gid + size - 1
   res.particles = static_cast<long>(spec.particles.size());
   return spec;
 }
+
+// Every field of a result, once, for the checkpoint of a measurement (`k` prefixes the names).
+template <class A>
+void result_fields(A& a, const std::string& k, IntruderResult& r) {
+  a(k + "mode", r.mode);
+  a(k + "stop_reason", r.stop_reason);
+  a(k + "intruder_mass", r.intruder_mass);
+  a(k + "intruder_volume", r.intruder_volume);
+  a(k + "z0", r.z0);
+  a(k + "settle_in_time", r.settle_in_time);
+  a(k + "measured_time", r.measured_time);
+  a(k + "removed_spheres", r.removed_spheres);
+  a(k + "samples", r.samples);
+  a(k + "z_eq", r.z_eq);
+  a(k + "z_eq_err", r.z_eq_err);
+  a(k + "z_eq_err_blocking", r.z_eq_err_blocking);
+  a(k + "force", r.force);
+  a(k + "force_err", r.force_err);
+  a(k + "f_over_mg", r.f_over_mg);
+  a(k + "f_over_mg_err", r.f_over_mg_err);
+  a(k + "f_over_buoyancy", r.f_over_buoyancy);
+  a(k + "f_over_buoyancy_err", r.f_over_buoyancy_err);
+  a(k + "phi", r.phi);
+  a(k + "phi_err", r.phi_err);
+  a(k + "contact_ratio", r.contact_ratio);
+  a(k + "contact_ratio_err", r.contact_ratio_err);
+  a(k + "bed_lag", r.bed_lag);
+  a(k + "slip", r.slip);
+  a(k + "slip_err", r.slip_err);
+  a(k + "mean_displacement", r.mean_displacement);
+  a(k + "classification", r.classification);
+  a(k + "wall_s", r.wall_s);
+  a(k + "particles", r.particles);
+  a(k + "error", r.error);
+}
+
+// What phase A carries between steps besides the engine and its step count: the driver fields of
+// its checkpoint, each listed once in fields().
+struct BedsProgress {
+  explicit BedsProgress(std::size_t beds) : phi_samples(beds), errors(beds) {}
+  std::vector<double> controller;                // Controller::state
+  std::vector<std::vector<double>> phi_samples;  // per bed, bulk packing fraction per profile sample
+  std::vector<std::string> errors;               // per bed: why its system failed (empty: it did not)
+
+  template <class A>
+  void fields(A& a) {
+    a("beds.controller", controller);
+    for (std::size_t s = 0; s < phi_samples.size(); ++s) {
+      a("beds." + std::to_string(s) + ".phi_samples", phi_samples[s]);
+      a("beds." + std::to_string(s) + ".error", errors[s]);
+    }
+  }
+};
 
 // One member's measurement state in phase B.
 struct Measurement {
@@ -163,6 +223,20 @@ struct Measurement {
   double t_start = 0;                    // s, engine time at the end of the settle-in
   const ServoWallTerm* servo = nullptr;  // the member's lid
   bool active = true;
+
+  // What changes while the member is measured (the rest follows from its case): for checkpoints.
+  template <class A>
+  void fields(A& a, const std::string& k) {
+    a(k + "active", active);
+    a(k + "t_start", t_start);
+    a(k + "series.time", series.time);
+    a(k + "series.z", series.z);
+    a(k + "series.contact_ratio", series.contact_ratio);
+    a(k + "series.wall_height", series.wall_height);
+    a(k + "series.lag_intruder", series.lag_intruder);
+    a(k + "series.lag_bed", series.lag_bed);
+    result_fields(a, k + "result.", res);
+  }
 
   // z_eq, F and their errors from the height series so far.
   void evaluate() {
@@ -225,31 +299,66 @@ bool can_share_engine(const ShearCase& a, const ShearCase& b) {
          std::max(1L, steps(a.profile_interval, a.dt)) == std::max(1L, steps(b.profile_interval, b.dt));
 }
 
-std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress) {
+std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress, const PhaseHooks& hooks) {
   if (beds.empty()) return {};
   const ShearCase& s0 = beds.front();
   for (const ShearCase& sc : beds)
     if (!can_share_engine(s0, sc))
       throw std::invalid_argument("shear_beds: beds with different dt, skin, material or phase lengths in one engine");
   const index_t S = static_cast<index_t>(beds.size());
+  const Checkpoint* restart = hooks.restart;
   std::vector<ShearedBed> out(S);
   std::vector<SystemSpec> specs;
   for (index_t s = 0; s < S; ++s) {
-    std::mt19937_64 rng(static_cast<std::uint64_t>(beds[s].seed));
-    out[s].cell = build_shear_cell(beds[s], rng);
+    out[s].cell = bed_cell(beds[s]);
     specs.push_back(out[s].cell.spec);
+    // A restart continues with the checkpoint's particles (the pour is then only the box).
+    if (restart) specs.back().particles = particles_of(restart->engine, s);
   }
   Engine a(engine_config(s0), MaterialTable({s0.material}), specs);
-  Controller ctl;
-  std::vector<ServoWallTerm*> servo(S);
-  for (index_t s = 0; s < S; ++s) {
-    auto term = std::make_unique<ServoWallTerm>(servo_params(beds[s], out[s].cell.wall_mass, false), out[s].cell.z_wall);
-    servo[s] = term.get();
-    ctl.add(s, std::make_unique<GravityTerm>(beds[s].g));
-    ctl.add(s, std::move(term));
-  }
   const double dt = s0.dt;
   const long n_settle = std::lround(s0.settle_time / dt), n_shear = std::lround(s0.shear_time / dt);
+  // Loading: gravity and the servo lid; from step n_settle on the lid moves at gammadot H and the
+  // stabilising force is on.
+  std::vector<ServoWallTerm*> servo(S);
+  const auto bed_controller = [&](bool shearing, const std::vector<double>& z, const std::vector<double>& vz) {
+    Controller ctl;
+    for (index_t s = 0; s < S; ++s) {
+      auto term = std::make_unique<ServoWallTerm>(servo_params(beds[s], out[s].cell.wall_mass, shearing), z[s], vz[s]);
+      servo[s] = term.get();
+      if (shearing) {
+        add_bed_terms(ctl, s, beds[s], std::move(term));
+      } else {
+        ctl.add(s, std::make_unique<GravityTerm>(beds[s].g));
+        ctl.add(s, std::move(term));
+      }
+    }
+    return ctl;
+  };
+  const auto lid_state = [&](bool velocity) {
+    std::vector<double> v(S);
+    for (index_t s = 0; s < S; ++s) v[s] = velocity ? servo[s]->velocity() : servo[s]->height();
+    return v;
+  };
+  BedsProgress p(S);
+  Controller ctl;
+  if (restart) {
+    StateReader read(restart->driver);
+    p.fields(read);
+    a.restore(restart->engine);
+    ctl = bed_controller(a.step_count() >= n_settle, std::vector<double>(S), std::vector<double>(S));
+    ctl.set_state(p.controller);
+  } else {
+    std::vector<double> z(S);
+    for (index_t s = 0; s < S; ++s) z[s] = out[s].cell.z_wall;
+    ctl = bed_controller(false, z, std::vector<double>(S));
+    if (hooks.start) hooks.start(a);
+  }
+  const auto save = [&](DriverState& ds) {
+    p.controller = ctl.state();
+    StateWriter write(ds);
+    p.fields(write);
+  };
   const long prof_every = std::max(1L, std::lround(s0.profile_interval / dt));
   int nslab = 1;
   Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::intruder::pspec", S);
@@ -263,18 +372,8 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
   Kokkos::deep_copy(pspec, ph);
   ProfileView acc("segforce::intruder::acc", S, nslab, profile::NCOL);
   auto acc_h = Kokkos::create_mirror_view(acc);
-  std::vector<std::vector<double>> phi_samples(S);
-  for (long step = 0; step < n_settle + n_shear; ++step) {
-    if (step == n_settle) {  // the shear starts: the wall moves at gammadot H, the stabilising force switches on
-      Controller next;
-      for (index_t s = 0; s < S; ++s) {
-        auto term = std::make_unique<ServoWallTerm>(servo_params(beds[s], out[s].cell.wall_mass, true),
-                                                    servo[s]->height(), servo[s]->velocity());
-        servo[s] = term.get();
-        add_bed_terms(next, s, beds[s], std::move(term));
-      }
-      ctl = std::move(next);
-    }
+  for (long step = a.step_count(); step < n_settle + n_shear; ++step) {
+    if (step == n_settle) ctl = bed_controller(true, lid_state(false), lid_state(true));  // the shear starts
     ctl.update(a, dt);
     a.step();
     if (step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
@@ -283,33 +382,37 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
       Kokkos::deep_copy(acc_h, acc);
       for (index_t s = 0; s < S; ++s) {
         const ShearCase& sc = beds[s];
-        phi_samples[s].push_back(bulk_phi(acc_h, s, ph(s).dz, sc.bed.length * sc.bed.width, servo[s]->height(),
-                                          sc.bulk_margin_d * sc.bed.d));
+        p.phi_samples[s].push_back(bulk_phi(acc_h, s, ph(s).dz, sc.bed.length * sc.bed.width, servo[s]->height(),
+                                            sc.bulk_margin_d * sc.bed.d));
       }
     }
     if ((step + 1) % 1000 == 0) {
       const auto diag = a.diagnostics();
       for (index_t s = 0; s < S; ++s)
-        if (out[s].error.empty()) out[s].error = check_system(a, diag, s);
+        if (p.errors[s].empty()) p.errors[s] = check_system(a, diag, s);
       progress.update(a.time(), a.step_count());
-      stop_if_requested(a.time());
+      if (!hooks.after_step) stop_if_requested(a.time());
     }
+    if (hooks.after_step) hooks.after_step(a, a.step_count(), a.time(), save);
   }
   const EngineState saved = a.save();  // host copy, gid order, for the beds' particle specs
   for (index_t s = 0; s < S; ++s) {
+    out[s].error = p.errors[s];
     if (!out[s].error.empty()) continue;
     out[s].z_wall = servo[s]->height();
     out[s].vz_wall = servo[s]->velocity();
     out[s].state = particles_of(saved, s);
-    out[s].phi = blocking_mean(phi_samples[s]);
+    out[s].phi = blocking_mean(p.phi_samples[s]);
   }
   return out;
 }
 
 std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCase*>& cases,
                                               const std::vector<const ShearedBed*>& beds, Progress& progress,
-                                              const IntruderDone& done) {
+                                              const IntruderDone& done, const PhaseHooks& hooks) {
   const std::size_t S = cases.size();
+  const Checkpoint* restart = hooks.restart;
+  const auto member_key = [](std::size_t k) { return "intruders." + std::to_string(k) + "."; };
   if (S == 0) return {};
   if (beds.size() != S) throw std::invalid_argument("measure_intruders: one bed per case");
   const ShearCase& s0 = cases.front()->shear;
@@ -349,10 +452,17 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       if (done) done(k, mk.res, mk.series);
       continue;
     }
-    mk.res.phi = beds[k]->phi.mean;
-    mk.res.phi_err = beds[k]->phi.error;
-    specs.push_back(insert_intruder(c, *beds[k], material_of[k], mk.res));
-    const index_t s = static_cast<index_t>(specs.size() - 1);
+    const index_t s = static_cast<index_t>(specs.size());
+    if (restart) {  // the measurement so far (z0 and the masses included) and the particles
+      StateReader read(restart->driver);
+      mk.fields(read, member_key(k));
+      specs.push_back(beds[k]->cell.spec);
+      specs.back().particles = particles_of(restart->engine, s);
+    } else {
+      mk.res.phi = beds[k]->phi.mean;
+      mk.res.phi_err = beds[k]->phi.error;
+      specs.push_back(insert_intruder(c, *beds[k], material_of[k], mk.res));
+    }
     system_of[k] = s;
     mk.gid = first_gid + static_cast<gid_t>(specs.back().particles.size() - 1);
     first_gid += static_cast<gid_t>(specs.back().particles.size());
@@ -379,12 +489,32 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     return results;
   }
   Engine b(engine_config(s0), MaterialTable(materials), specs);
+  // The run's clock (PhaseHooks): phase A's steps and time, then phase B's.
   const double t_phase_a = s0.settle_time + s0.shear_time;
-  for (Measurement& mk : m) mk.t_start = b.time() + mk.settle_steps * s0.dt;
+  const long n_phase_a = std::lround(s0.settle_time / s0.dt) + std::lround(s0.shear_time / s0.dt);
+  if (restart) {
+    StateReader read(restart->driver);
+    std::vector<double> controller;
+    read("intruders.controller", controller);
+    b.restore(restart->engine);
+    ctl.set_state(controller);
+  } else {
+    for (Measurement& mk : m) mk.t_start = b.time() + mk.settle_steps * s0.dt;
+  }
+  const auto save = [&](DriverState& ds) {
+    StateWriter write(ds);
+    write("intruders.controller", ctl.state());
+    for (std::size_t k = 0; k < S; ++k)
+      if (beds[k]->error.empty()) m[k].fields(write, member_key(k));
+  };
   const auto end_member = [&](std::size_t k) {
     m[k].finish(std::max(0.0, b.time() - m[k].t_start), progress.elapsed_s());
     if (done) done(k, m[k].res, m[k].series);
   };
+  // Members that had finished (or failed) before the checkpoint get their results again.
+  if (restart)
+    for (std::size_t k = 0; k < S; ++k)
+      if (beds[k]->error.empty() && !m[k].active && done) done(k, m[k].res, m[k].series);
   // Slab profiles of every system, for the bed's x lag next to the intruder's.
   const index_t nsys = static_cast<index_t>(specs.size());
   int nslab = 1;
@@ -405,7 +535,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   for (const Measurement& mk : m) max_steps = std::max(max_steps, mk.active ? mk.settle_steps + mk.max_steps : 0);
   std::size_t active = 0;
   for (const Measurement& mk : m) active += mk.active ? 1 : 0;
-  for (long step = 0; step < max_steps && active > 0; ++step) {
+  for (long step = b.step_count(); step < max_steps && active > 0; ++step) {
     ctl.update(b, s0.dt);
     b.step();
     bool profiles_now = false;  // profiles of this step computed (once for all members)
@@ -460,7 +590,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
         --active;
       }
       progress.update(t_phase_a + b.time(), b.step_count());
-      stop_if_requested(t_phase_a + b.time());
+      if (!hooks.after_step) stop_if_requested(t_phase_a + b.time());
     }
     for (std::size_t k = 0; k < S; ++k) {
       Measurement& mk = m[k];
@@ -481,52 +611,20 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
         --active;
       }
     }
+    if (hooks.after_step && active > 0) hooks.after_step(b, n_phase_a + b.step_count(), t_phase_a + b.time(), save);
   }
+  if (hooks.finish) hooks.finish(b, n_phase_a + b.step_count(), t_phase_a + b.time(), save);
   for (std::size_t k = 0; k < S; ++k) results[k] = m[k].res;
   return results;
 }
 
-IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
-  const ShearCase& sc = c.shear;
-  const OutputOptions& o = sc.files;
-  if (!o.restart.empty() || o.stop_at >= 0 || o.snapshot_interval > 0 || o.checkpoint_interval > 0 || o.keep_checkpoint)
-    throw CaseError("intruder runs write no snapshots or checkpoints yet and cannot be restarted: "
-                    "output.snapshot_interval, output.checkpoint_interval, output.keep_checkpoint, --restart and "
-                    "--stop-at are for settle and shear runs (docs/output-format.md)");
-  Progress progress(sc.settle_time + sc.shear_time + c.settle_in_time + c.measure_time, sc.particles, sc.progress);
-  const std::vector<ShearedBed> beds = shear_beds({sc}, progress);
-  if (!beds[0].error.empty()) throw std::runtime_error(beds[0].error);
-  IntruderSeries series;
-  IntruderResult res =
-      measure_intruders({&c}, {&beds[0]}, progress, [&](std::size_t, const IntruderResult&, const IntruderSeries& s) {
-        series = s;
-      })[0];
-  progress.finish();
-  if (!res.error.empty()) throw std::runtime_error(res.error);
-  res.wall_s = progress.elapsed_s();
-  write_intruder_output(c, res, series, resolved);
-  return res;
-}
+namespace {
 
-void write_intruder_output(const IntruderCase& c, const IntruderResult& res, const IntruderSeries& series,
-                           const CaseReader& resolved, const std::function<void(H5Output&)>& extra) {
+// The intruder's part of a result file: derived case values, the series and the results.
+void write_intruder_results(H5Output& out, const IntruderCase& c, const IntruderResult& res,
+                            const IntruderSeries& series) {
   const ShearCase& sc = c.shear;
   const double k_sp = c.spring * (res.intruder_mass * sc.g) / sc.bed.d;  // as in measure_intruders
-  H5Output out(sc.output);
-  // Run metadata of docs/output-format.md. The file is written at the end, so "started" is the
-  // end less the run's wall time; intruder runs keep no checkpoint (and so never restart).
-  write_run_info(out, "segforce-result", "intruder");
-  {
-    const std::time_t t0 = std::time(nullptr) - static_cast<std::time_t>(std::lround(res.wall_s));
-    std::tm tm{};
-    gmtime_r(&t0, &tm);
-    char buf[32];
-    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-    out.attr("/", "started", std::string(buf));
-  }
-  out.attr("/", "checkpoint", "");
-  out.attr("/", "restarts", 0.0);
-  for (const auto& [k, v] : resolved.resolved()) out.attr("/case", k, v);
   out.attr("/case", "dt", sc.dt, "s");
   out.attr("/case", "particles", static_cast<double>(res.particles));
   out.attr("/case", "box_length", c.length_d, "d");
@@ -569,6 +667,84 @@ void write_intruder_output(const IntruderCase& c, const IntruderResult& res, con
   out.attr(g, "measured_time", res.measured_time, "s");
   out.attr(g, "removed_spheres", static_cast<double>(res.removed_spheres));
   out.attr(g, "intruder_mass", res.intruder_mass, "kg");
+}
+
+}  // namespace
+
+IntruderResult run_intruder(const IntruderCase& c, const CaseReader& resolved) {
+  const ShearCase& sc = c.shear;
+  RunFiles files("intruder", sc.output, sc.files, resolved, sc.dt);
+  const std::optional<Checkpoint> restart = files.take_restart();
+  // The phase the run is in: "beds" (A: loading and shearing the bed) or "intruders" (B).
+  std::string phase = "beds";
+  if (restart) {
+    StateReader read(restart->driver);
+    read("phase", phase);
+    if (phase != "beds" && phase != "intruders")
+      throw IoError(sc.files.restart + ": unknown intruder phase \"" + phase + "\" (damaged checkpoint)");
+  }
+  const auto with_phase = [&phase](const PhaseHooks::Save& save) {
+    return [&phase, save](DriverState& ds) {
+      StateWriter write(ds);
+      write("phase", phase);
+      save(ds);
+    };
+  };
+  PhaseHooks hooks;
+  hooks.start = [&](const Engine& e) { files.start(e, 0, e.time()); };
+  hooks.after_step = [&](const Engine& e, long step, double time, const PhaseHooks::Save& save) {
+    files.after_step(e, step, time, with_phase(save));
+  };
+  Progress progress(sc.settle_time + sc.shear_time + c.settle_in_time + c.measure_time, sc.particles, sc.progress);
+  std::vector<ShearedBed> beds(1);
+  if (phase == "beds") {
+    PhaseHooks a = hooks;
+    a.restart = restart ? &*restart : nullptr;
+    beds = shear_beds({sc}, progress, a);
+    if (!beds[0].error.empty()) throw std::runtime_error(beds[0].error);
+  } else {
+    beds[0].cell = bed_cell(sc);  // the box and walls; the rest comes from the checkpoint
+  }
+  PhaseHooks b = hooks;
+  b.restart = restart && phase == "intruders" ? &*restart : nullptr;
+  phase = "intruders";
+  IntruderResult res;
+  IntruderSeries series;
+  b.finish = [&](const Engine& e, long step, double time, const PhaseHooks::Save& save) {
+    progress.finish();
+    if (!res.error.empty()) throw std::runtime_error(res.error);
+    res.wall_s = files.wall_s();
+    write_intruder_results(files.result(), c, res, series);
+    files.finish(e, step, time, with_phase(save));
+  };
+  measure_intruders(
+      {&c}, {&beds[0]}, progress,
+      [&](std::size_t, const IntruderResult& r, const IntruderSeries& s) {
+        res = r;
+        series = s;
+      },
+      b);
+  return res;
+}
+
+void write_intruder_output(const IntruderCase& c, const IntruderResult& res, const IntruderSeries& series,
+                           const CaseReader& resolved, const std::function<void(H5Output&)>& extra) {
+  H5Output out(c.shear.output);
+  // Run metadata of docs/output-format.md. The file is written at the end, so "started" is the
+  // end less the run's wall time; campaign members keep no checkpoint (and so never restart).
+  write_run_info(out, "segforce-result", "intruder");
+  {
+    const std::time_t t0 = std::time(nullptr) - static_cast<std::time_t>(std::lround(res.wall_s));
+    std::tm tm{};
+    gmtime_r(&t0, &tm);
+    char buf[32];
+    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    out.attr("/", "started", std::string(buf));
+  }
+  out.attr("/", "checkpoint", "");
+  out.attr("/", "restarts", 0.0);
+  for (const auto& [k, v] : resolved.resolved()) out.attr("/case", k, v);
+  write_intruder_results(out, c, res, series);
   if (extra) extra(out);
   out.attr("/", "wall_time", res.wall_s, "s");
   out.attr("/", "finished", utc_now());

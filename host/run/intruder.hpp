@@ -3,6 +3,7 @@
 // diameter R d and density R_rho rho replaces the bed spheres at mid height. Tethered: a vertical
 // spring -k_sp (z - z0) measures the bed force F = k_sp (z_eq - z0) + m_i g. Untethered: the
 // intruder is free and rises, sinks or stays (neutral).
+#include "host/io/checkpoint.hpp"
 #include "host/io/h5.hpp"
 #include "host/measure/stats.hpp"
 #include "host/run/progress.hpp"
@@ -87,9 +88,27 @@ struct ShearedBed {
 // engine's material table: kMaxMaterials - 1 distinct intruder frictions).
 bool can_share_engine(const ShearCase& a, const ShearCase& b);
 
+// How run_intruder checkpoints its batch of one inside the phases; campaigns pass none (they
+// resume by finished member), and then a stop request ends a phase with RunInterrupted and no
+// checkpoint. The run's clock goes through both phases: phase B's step k is step
+// n_A + k of the run (n_A the steps of phase A), its time settle_time + shear_time + k dt.
+struct PhaseHooks {
+  using Save = std::function<void(DriverState&)>;  // fills the phase's driver fields
+  // Before the first step of a fresh phase A (the snapshot at t = 0).
+  std::function<void(const Engine&)> start;
+  // After every step of the run's clock (RunFiles::after_step: snapshots, checkpoints, stops).
+  // Phase B calls it only while a member is still measuring.
+  std::function<void(const Engine&, long step, double time, const Save&)> after_step;
+  // After phase B's last step, once every member's `done` was called (RunFiles::finish).
+  std::function<void(const Engine&, long step, double time, const Save&)> finish;
+  // Continue the phase from this checkpoint of it: its engine and the phase's driver fields.
+  const Checkpoint* restart = nullptr;
+};
+
 // Phase A for beds that can share an engine (throws std::invalid_argument otherwise). A bed whose
 // system fails gets `error` and the others go on.
-std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress);
+std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress,
+                                   const PhaseHooks& hooks = {});
 
 struct IntruderSeries {
   std::vector<double> time, z, contact_ratio;  // s (from the end of the settle-in), m, N_c / N_n
@@ -104,12 +123,15 @@ using IntruderDone = std::function<void(std::size_t member, const IntruderResult
 
 // Phase B: inserts each case's intruder into its bed (beds[k] for cases[k]; beds may repeat) and
 // measures all of them in one engine. Cases must share an engine (can_share_engine) and use at
-// most kMaxMaterials - 1 distinct intruder frictions.
+// most kMaxMaterials - 1 distinct intruder frictions. On a restart (hooks.restart) only the
+// beds' cells are used (box, walls, lid mass): the particles, the lid and every member's
+// measurement come from the checkpoint, and members that had finished there are `done` at once.
 std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCase*>& cases,
                                               const std::vector<const ShearedBed*>& beds, Progress& progress,
-                                              const IntruderDone& done = {});
+                                              const IntruderDone& done = {}, const PhaseHooks& hooks = {});
 
-// The run's output file (resolved case, series, results); `extra` adds to it before the commit.
+// The output file of a campaign member (run metadata, resolved case, series, results); `extra`
+// adds to it before the commit. run_intruder writes the same into its RunFiles result.
 void write_intruder_output(const IntruderCase& c, const IntruderResult& res, const IntruderSeries& series,
                            const CaseReader& resolved, const std::function<void(H5Output&)>& extra = {});
 
