@@ -8,8 +8,8 @@
 //    stops with that message and says which checkpoint is kept;
 //  - a read-only folder (a read-only tmpfs: root ignores file modes) stops the run before it
 //    computes anything, naming the path;
-//  - SIGTERM to `segforce run`: exit code 5, a checkpoint, the result marked interrupted, and the
-//    command line continues from that checkpoint.
+//  - SIGTERM to `segforce run` (a shear run and an intruder run): exit code 5, a checkpoint, the
+//    result marked interrupted, and the command line continues from that checkpoint.
 // Mounting needs root (CAP_SYS_ADMIN); where it is refused the tmpfs tests are skipped, saying why.
 #include "host/case/reader.hpp"
 #include "host/io/checkpoint.hpp"
@@ -295,6 +295,47 @@ TEST(Faults, SigtermWritesACheckpointAndTheCommandLineContinuesFromIt) {
   EXPECT_EQ(j["status"], "unfinished");
   EXPECT_EQ(j["run"].value("interrupted_by", ""), "SIGTERM");
   const Checkpoint c = read_checkpoint(ckpt);
+  EXPECT_GT(c.step, 0);
+
+  // Continue for 5 ms of simulated time and stop again.
+  char stop_at[32];
+  std::snprintf(stop_at, sizeof stop_at, "%.6f", c.time + 0.005);
+  const pid_t again = spawn({SEGFORCE_EXE, "run", case_file, "-q", "--restart", ckpt, "--stop-at", stop_at}, log);
+  EXPECT_EQ(wait_exit(again), kExitInterrupted) << text_of(log);
+  const nlohmann::json j2 = summarize(out);
+  EXPECT_EQ(j2["run"].value("interrupted_by", ""), "--stop-at");
+  EXPECT_DOUBLE_EQ(j2["run"].value("restarts", 0.0), 1.0);
+  EXPECT_GT(read_checkpoint(ckpt).step, c.step);
+  fs::remove_all(dir);
+}
+
+// The same for an intruder run, whichever of its phases the signal meets.
+TEST(Faults, SigtermStopsAnIntruderRunWithACheckpointAndTheCommandLineContinuesIt) {
+  const fs::path dir = fs::temp_directory_path() / "segforce_fault_sigterm_intruder";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string out = (dir / "run.h5").string(), ckpt = default_checkpoint_path(out);
+  const std::string case_file = (dir / "intruder.toml").string(), log = (dir / "log.txt").string();
+  // measure_time = 1000 s: the run is sure to be inside one of its phases when the signal comes.
+  std::ofstream(case_file) << "[run]\nsettle_time = 0.02\nshear_time = 0.02\nprogress = false\noutput = \"" << out
+                           << "\"\n[bed]\nlength = 5\nwidth = 5\nheight = 8\n[intruder]\nsize_ratio = 1.5\n"
+                              "settle_in_time = 0.01\nmeasure_time = 1000\ntarget_rel_error = 0\n";
+  const pid_t pid = spawn({SEGFORCE_EXE, "run", case_file, "-q"}, log);
+  ASSERT_GT(pid, 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  while (!fs::exists(out + ".part") && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  kill(pid, SIGTERM);
+  EXPECT_EQ(wait_exit(pid), kExitInterrupted) << text_of(log);
+  const std::string said = text_of(log);
+  EXPECT_NE(said.find("stopped by SIGTERM"), std::string::npos) << said;
+  EXPECT_NE(said.find("continue with: segforce run " + case_file + " --restart " + ckpt), std::string::npos) << said;
+  const nlohmann::json j = summarize(out);
+  EXPECT_EQ(j["status"], "unfinished");
+  EXPECT_EQ(j["run"].value("interrupted_by", ""), "SIGTERM");
+  const Checkpoint c = read_checkpoint(ckpt);
+  EXPECT_EQ(c.job, "intruder");
   EXPECT_GT(c.step, 0);
 
   // Continue for 5 ms of simulated time and stop again.
