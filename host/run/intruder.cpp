@@ -611,7 +611,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
         --active;
       }
     }
-    if (hooks.after_step && active > 0) hooks.after_step(b, n_phase_a + b.step_count(), t_phase_a + b.time(), save);
+    if (hooks.after_step) hooks.after_step(b, n_phase_a + b.step_count(), t_phase_a + b.time(), save);
   }
   if (hooks.finish) hooks.finish(b, n_phase_a + b.step_count(), t_phase_a + b.time(), save);
   for (std::size_t k = 0; k < S; ++k) results[k] = m[k].res;

@@ -97,7 +97,6 @@ struct PhaseHooks {
   // Before the first step of a fresh phase A (the snapshot at t = 0).
   std::function<void(const Engine&)> start;
   // After every step of the run's clock (RunFiles::after_step: snapshots, checkpoints, stops).
-  // Phase B calls it only while a member is still measuring.
   std::function<void(const Engine&, long step, double time, const Save&)> after_step;
   // After phase B's last step, once every member's `done` was called (RunFiles::finish).
   std::function<void(const Engine&, long step, double time, const Save&)> finish;
