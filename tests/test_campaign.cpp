@@ -23,6 +23,7 @@
 #include <filesystem>
 #include <fstream>
 #include <set>
+#include <sstream>
 #include <string>
 #include <sys/wait.h>
 #include <thread>
@@ -110,6 +111,30 @@ void expect_same_results(const ResultsTable& a, const ResultsTable& b, const std
       }
     }
   }
+}
+
+// Runs a shell command; its exit status (-1: it did not exit), stdout and stderr into *out.
+int shell(const std::string& cmd, std::string* out = nullptr) {
+  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
+  std::string o;
+  char buf[512];
+  while (p && std::fgets(buf, sizeof buf, p)) o += buf;
+  const int rc = p ? pclose(p) : -1;
+  if (out) *out = o;
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+std::string read_text(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::size_t occurrences(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (auto p = text.find(what); p != std::string::npos; p = text.find(what, p + what.size())) ++n;
+  return n;
 }
 
 // --- The campaign file ---------------------------------------------------------------------
@@ -396,17 +421,8 @@ TEST(CampaignEndToEnd, CommandLineCampaignFitPhaseAndFigures) {
   const fs::path file = dir / "e2e.toml";
   std::ofstream(file) << text;
   const std::string exe = SEGFORCE_EXE;
-  const auto sh = [](const std::string& cmd, std::string* out = nullptr) {
-    FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-    std::string o;
-    char buf[512];
-    while (p && std::fgets(buf, sizeof buf, p)) o += buf;
-    const int rc = p ? pclose(p) : -1;
-    if (out) *out = o;
-    return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-  };
   std::string out;
-  ASSERT_EQ(sh(exe + " campaign " + file.string() + " -q", &out), 0) << out;
+  ASSERT_EQ(shell(exe + " campaign " + file.string() + " -q", &out), 0) << out;
   EXPECT_NE(out.find("results table written to"), std::string::npos) << out;
   EXPECT_NE(out.find("plots/paper_figures.py"), std::string::npos) << out;
   const ResultsTable t = segforce::read_results_table((dir / "e2e.h5").string());
@@ -414,28 +430,212 @@ TEST(CampaignEndToEnd, CommandLineCampaignFitPhaseAndFigures) {
   EXPECT_EQ(t.count(segforce::kMemberFinished), 8u);
   for (std::size_t r = 0; r < 6; ++r) EXPECT_GT(t.at(r, "f_over_buoyancy_err"), 0) << t.name[r];
   // fit: six points for four parameters; it must run and write its file whatever the noise does
-  const int rc = sh(exe + " fit " + (dir / "e2e.h5").string() + " -o " + (dir / "fit.h5").string(), &out);
+  const int rc = shell(exe + " fit " + (dir / "e2e.h5").string() + " -o " + (dir / "fit.h5").string(), &out);
   EXPECT_TRUE(rc == 0 || rc == 1) << out;
   EXPECT_NE(out.find("f(R) = "), std::string::npos) << out;
   EXPECT_TRUE(fs::exists(dir / "fit.h5")) << out;
-  EXPECT_EQ(sh(exe + " phase " + (dir / "e2e.h5").string(), &out), 0) << out;
+  EXPECT_EQ(shell(exe + " phase " + (dir / "e2e.h5").string(), &out), 0) << out;
   EXPECT_NE(out.find("agreement:"), std::string::npos) << out;
-  EXPECT_EQ(sh(exe + " predict 2 1", &out), 0) << out;
+  EXPECT_EQ(shell(exe + " predict 2 1", &out), 0) << out;
   EXPECT_NE(out.find("rise"), std::string::npos) << out;
   // resume: a second call runs nothing
-  ASSERT_EQ(sh(exe + " campaign " + file.string() + " -q", &out), 0) << out;
+  ASSERT_EQ(shell(exe + " campaign " + file.string() + " -q", &out), 0) << out;
   EXPECT_NE(out.find("8 done before, 0 run now"), std::string::npos) << out;
   // the figures, if the Python side is there
-  if (sh("/usr/bin/python3 -c 'import h5py, matplotlib, numpy'") != 0) {
+  if (shell("/usr/bin/python3 -c 'import h5py, matplotlib, numpy'") != 0) {
     GTEST_SKIP() << "no python3 with h5py, matplotlib and numpy: figure script not run";
   }
   const std::string script = std::string(SEGFORCE_SOURCE_DIR) + "/plots/paper_figures.py";
-  ASSERT_EQ(sh("/usr/bin/python3 " + script + " " + (dir / "e2e.h5").string() + " --fig 2a 2b 2c 2d 3a 3b 4a -o " +
+  ASSERT_EQ(shell("/usr/bin/python3 " + script + " " + (dir / "e2e.h5").string() + " --fig 2a 2b 2c 2d 3a 3b 4a -o " +
                    (dir / "fig").string(), &out), 0) << out;
   for (const char* f : {"fig2a", "fig2b", "fig2c", "fig2d", "fig3a", "fig3b", "fig4a"}) {
     EXPECT_TRUE(fs::exists(dir / "fig" / (std::string(f) + ".png"))) << f << "\n" << out;
     EXPECT_TRUE(fs::exists(dir / "fig" / (std::string(f) + ".pdf"))) << f << "\n" << out;
   }
+}
+
+// --- Several devices of one host: worker processes (host/campaign/workers.hpp) ---------------
+//
+// On the OpenMP backend `--gpus N` starts N workers sharing the cores (threads / N each), which
+// exercises the same processes, shards, restarts and merge as N GPUs would.
+
+// The one-process table of the tiny campaign: run by the command line in its own folder, on one
+// thread as each of the two workers below (OMP_NUM_THREADS is 2 or 1 under ctest), so that even
+// the packing fraction, summed with atomics, is summed in the same order.
+ResultsTable one_process_table() {
+  const fs::path dir = fresh_dir("one_process");
+  write_and_read(dir, tiny_campaign(dir));
+  std::string out;
+  EXPECT_EQ(shell(std::string(SEGFORCE_EXE) + " --threads 1 campaign " + (dir / "campaign.toml").string() + " -q", &out),
+            0) << out;
+  return segforce::read_results_table((dir / "table.h5").string());
+}
+
+// Every member once in the merged table, finished, and once in the member folder (no .part left).
+void expect_every_member_once(const Campaign& c, const ResultsTable& t) {
+  ASSERT_EQ(t.rows.size(), c.members.size());
+  EXPECT_EQ(t.count(segforce::kMemberFinished), c.members.size());
+  for (const auto& m : c.members) {
+    EXPECT_EQ(t.name[m.index], m.name);
+    EXPECT_EQ(t.at(m.index, "index"), static_cast<double>(m.index));
+  }
+  std::size_t files = 0;
+  for (const auto& e : fs::directory_iterator(c.member_dir)) {
+    EXPECT_EQ(e.path().extension(), ".h5") << e.path();
+    ++files;
+  }
+  EXPECT_EQ(files, c.members.size());
+}
+
+// The table of `--gpus 2` equals the one-process table, every value bit for bit but the batch
+// bookkeeping (the workers batch their shards: 2 + 1 members instead of 3); run again, it resumes
+// with nothing to do.
+TEST(CampaignWorkers, TwoWorkersGiveTheOneProcessTable) {
+  const ResultsTable ref = one_process_table();
+  const fs::path dir = fresh_dir("gpus2");
+  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  const std::string cmd = std::string(SEGFORCE_EXE) + " campaign " + (dir / "campaign.toml").string() + " --gpus 2";
+  std::string out;
+  ASSERT_EQ(shell(cmd, &out), 0) << out;
+  EXPECT_NE(out.find("worker 1/2: started"), std::string::npos) << out;
+  EXPECT_NE(out.find("worker 2/2: done (exit 0)"), std::string::npos) << out;
+  EXPECT_NE(out.find("merged 2 shard tables into " + (dir / "table.h5").string()), std::string::npos) << out;
+  const ResultsTable t = segforce::read_results_table((dir / "table.h5").string());
+  expect_every_member_once(c, t);
+  ASSERT_EQ(t.columns, ref.columns);
+  for (std::size_t r = 0; r < t.rows.size(); ++r) {
+    EXPECT_EQ(t.stop_reason[r], ref.stop_reason[r]) << t.name[r];
+    for (std::size_t k = 0; k < t.columns.size(); ++k) {
+      const double x = t.rows[r][k], y = ref.rows[r][k];
+      if (batch_column(t.columns[k])) continue;
+      if (std::isnan(x) || std::isnan(y)) EXPECT_TRUE(std::isnan(x) && std::isnan(y)) << t.name[r] << " " << t.columns[k];
+      else EXPECT_EQ(x, y) << t.name[r] << " " << t.columns[k];  // bit for bit
+    }
+  }
+  EXPECT_EQ(t.at(0, "batch_members"), 2);  // shard 1/2: members 0 and 2
+  EXPECT_EQ(t.at(1, "batch_members"), 1);  // shard 2/2: member 1
+  EXPECT_EQ(ref.at(1, "batch_members"), 3);
+  // each worker: its own shard, device-less on the CPU, threads / 2 (at least 1), its own log
+  for (int k = 1; k <= 2; ++k) {
+    const std::string log = read_text(dir / ("table.shard-" + std::to_string(k) + "-of-2.log"));
+    EXPECT_NE(log.find("--shard " + std::to_string(k) + "/2"), std::string::npos) << log;
+    EXPECT_NE(log.find("--threads 1 campaign"), std::string::npos) << log;
+    EXPECT_NE(log.find("backend OpenMP, 1 threads"), std::string::npos) << log;
+    EXPECT_EQ(occurrences(log, "=== segforce campaign worker"), 1u) << log;
+  }
+  // resume: nothing left to run, the same table
+  const auto stamp = fs::last_write_time(c.members[0].file);
+  ASSERT_EQ(shell(cmd, &out), 0) << out;
+  const std::string log1 = read_text(dir / "table.shard-1-of-2.log");
+  EXPECT_NE(log1.find("2 in shard 1/2, 2 done already, 0 to run"), std::string::npos) << log1;
+  EXPECT_EQ(fs::last_write_time(c.members[0].file), stamp);
+  expect_same_results(t, segforce::read_results_table((dir / "table.h5").string()), "resumed");
+}
+
+// Worker 1 kills itself (SIGKILL) after its first finished member, leaving its second cut off in
+// mid-batch: the parent restarts it, the restart reads the finished member and runs the other,
+// and the merged table has every member once and equals the one-process table.
+TEST(CampaignWorkers, AWorkerThatDiesIsRestartedAndItsShardResumes) {
+  const ResultsTable ref = one_process_table();
+  const fs::path dir = fresh_dir("die");
+  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  std::string out;
+  ASSERT_EQ(shell("SEGFORCE_TEST_WORKER_DIE_AFTER=1 " + std::string(SEGFORCE_EXE) + " campaign " +
+                      (dir / "campaign.toml").string() + " --gpus 2 --worker-retries 1", &out),
+            0) << out;
+  EXPECT_NE(out.find("worker 1/2: died (killed by signal 9 (Killed))"), std::string::npos) << out;
+  EXPECT_NE(out.find("restart 1 of 1"), std::string::npos) << out;
+  EXPECT_NE(out.find("worker 1/2: done (exit 0)"), std::string::npos) << out;
+  EXPECT_NE(out.find("worker 2/2: done (exit 0)"), std::string::npos) << out;
+  const std::string log1 = read_text(dir / "table.shard-1-of-2.log");
+  EXPECT_EQ(occurrences(log1, "=== segforce campaign worker 1/2, attempt"), 2u) << log1;
+  EXPECT_NE(log1.find("SEGFORCE_TEST_WORKER_DIE_AFTER=1 reached"), std::string::npos) << log1;
+  EXPECT_NE(log1.find("2 in shard 1/2, 1 done already, 1 to run"), std::string::npos) << log1;
+  EXPECT_EQ(occurrences(read_text(dir / "table.shard-2-of-2.log"), "attempt"), 1u);  // only worker 1 dies
+  const ResultsTable t = segforce::read_results_table((dir / "table.h5").string());
+  expect_every_member_once(c, t);
+  expect_same_results(ref, t, "one process vs two workers, one restarted");
+  EXPECT_EQ(t.at(2, "batch_members"), 1);  // the cut-off member, rerun alone
+}
+
+// SIGTERM to the parent reaches the workers; the parent says how to resume, and that resumes.
+TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
+  const fs::path dir = fresh_dir("stop");
+  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  const std::string file = (dir / "campaign.toml").string(), log = (dir / "parent.log").string();
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    std::freopen(log.c_str(), "w", stdout);
+    std::freopen(log.c_str(), "a", stderr);
+    execl(SEGFORCE_EXE, SEGFORCE_EXE, "campaign", file.c_str(), "--gpus", "2", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  // stop once the workers run their members (both logs show their batch)
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  while (std::chrono::steady_clock::now() < deadline &&
+         (read_text(dir / "table.shard-1-of-2.log").find("batch 1:") == std::string::npos ||
+          read_text(dir / "table.shard-2-of-2.log").find("batch 1:") == std::string::npos))
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  kill(pid, SIGTERM);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  const std::string out = read_text(log);
+  ASSERT_TRUE(WIFEXITED(status)) << out;
+  EXPECT_EQ(WEXITSTATUS(status), 5) << out;  // kExitInterrupted
+  EXPECT_NE(out.find("forwarded to 2 running workers"), std::string::npos) << out;
+  EXPECT_NE(out.find("worker 1/2: stopped (exit 5)"), std::string::npos) << out;
+  EXPECT_NE(out.find("resume with: segforce campaign " + file + " --gpus 2"), std::string::npos) << out;
+  EXPECT_NE(read_text(dir / "table.shard-2-of-2.log").find("interrupted"), std::string::npos);
+  std::string again;
+  ASSERT_EQ(shell(std::string(SEGFORCE_EXE) + " campaign " + file + " --gpus 2", &again), 0) << again;
+  expect_every_member_once(c, segforce::read_results_table((dir / "table.h5").string()));
+}
+
+// Bad --gpus values and combinations: refused before anything runs, naming the option and what
+// is allowed.
+TEST(CampaignWorkers, RefusesBadGpusNamingTheAllowedRange) {
+  const fs::path dir = fresh_dir("gpus_bad");
+  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  const std::string base = std::string(SEGFORCE_EXE) + " campaign " + (dir / "campaign.toml").string();
+  struct Bad {
+    std::string args, expect;
+  };
+  const std::vector<Bad> bad = {
+      {"--gpus 0", "--gpus 0: expected all or a whole number from 1 to 64"},
+      {"--gpus=-1", "--gpus -1: expected all or a whole number from 1 to 64"},
+      {"--gpus -1", "--gpus"},  // CLI11 may read -1 as an option: refused either way
+      {"--gpus abc", "--gpus abc: expected all or a whole number from 1 to 64"},
+      {"--gpus 2.5", "--gpus 2.5: expected all"},
+      {"--gpus 65", "--gpus 65: expected all or a whole number from 1 to 64"},
+      {"--gpus 2 --shard 1/2", "--gpus and --shard exclude each other"},
+      {"--gpus 2 --collect", "--gpus and --collect exclude each other"},
+      {"--device-id 1 --gpus 2", "--gpus and --device-id exclude each other"},
+      {"--gpus 2 --worker-retries -3", "--worker-retries -3: expected a whole number from 0 to 1000"},
+  };
+  for (const Bad& b : bad) {
+    std::string args = b.args, out;
+    if (args.rfind("--device-id", 0) == 0) {  // a global option: before the subcommand
+      const std::string cmd = std::string(SEGFORCE_EXE) + " --device-id 1 campaign " +
+                              (dir / "campaign.toml").string() + " --gpus 2";
+      EXPECT_NE(shell(cmd, &out), 0) << cmd;
+    } else {
+      EXPECT_NE(shell(base + " " + args, &out), 0) << args;
+    }
+    EXPECT_NE(out.find(b.expect), std::string::npos) << b.args << ": expected \"" << b.expect << "\" in:\n" << out;
+  }
+  EXPECT_FALSE(fs::exists(c.member_dir)) << "a refused command ran something";
+  // --dry-run lists the workers' commands; more workers than members are not started
+  std::string out;
+  ASSERT_EQ(shell(base + " --gpus 5 --dry-run --batch 2", &out), 0) << out;
+  EXPECT_NE(out.find("3 workers, one per member"), std::string::npos) << out;
+  EXPECT_NE(out.find("campaign " + (dir / "campaign.toml").string() + " --shard 3/3 -o " +
+                     (dir / "table.shard-3-of-3.h5").string() + " -q --batch 2"),
+            std::string::npos) << out;
+  EXPECT_NE(out.find("all"), std::string::npos);
+  ASSERT_EQ(shell(base + " --gpus all --dry-run", &out), 0) << out;
+  EXPECT_NE(out.find("on 1 worker process"), std::string::npos) << out;  // all = 1 on the CPU
+  EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
 }
 
 }  // namespace

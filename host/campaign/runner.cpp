@@ -1,12 +1,14 @@
 #include "host/campaign/runner.hpp"
 
 #include "host/io/summary.hpp"
+#include "host/run/kokkos_init.hpp"
 #include "host/run/stop.hpp"
 #include "kernels/types.hpp"
 #include "segforce/version.hpp"
 
 #include <algorithm>
 #include <chrono>
+#include <csignal>
 #include <cmath>
 #include <filesystem>
 #include <limits>
@@ -18,8 +20,6 @@ namespace segforce {
 namespace {
 
 namespace fs = std::filesystem;
-
-bool host_backend() { return std::is_same<MemSpace, HostSpace>::value; }
 
 // What makes two beds the same run of phase A (everything of the shear case but names).
 std::string bed_key(const ShearCase& s) {
@@ -152,12 +152,16 @@ std::string describe(const CampaignMember& m, const IntruderCase& c) {
 
 }  // namespace
 
-std::string campaign_table_path(const Campaign& c, const Shard& shard, const std::string& override_path) {
-  if (!override_path.empty()) return override_path;
-  if (shard.whole()) return c.output;
-  std::string stem = c.output;
+std::string shard_table_path(const std::string& table, const Shard& shard) {
+  if (shard.whole()) return table;
+  std::string stem = table;
   if (stem.size() > 3 && stem.compare(stem.size() - 3, 3, ".h5") == 0) stem.resize(stem.size() - 3);
   return stem + ".shard-" + std::to_string(shard.k) + "-of-" + std::to_string(shard.n) + ".h5";
+}
+
+std::string campaign_table_path(const Campaign& c, const Shard& shard, const std::string& override_path) {
+  if (!override_path.empty()) return override_path;
+  return shard_table_path(c.output, shard);
 }
 
 namespace {
@@ -309,6 +313,11 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         }
         std::fflush(o.log);
         fill_results(t, mi, m, cases[mi]);
+        if (o.test_die_after > 0 && run.ran == o.test_die_after) {
+          std::fprintf(o.log, "  test: SEGFORCE_TEST_WORKER_DIE_AFTER=%zu reached, killing this process\n", run.ran);
+          std::fflush(nullptr);
+          std::raise(SIGKILL);
+        }
       };
       const std::vector<IntruderResult> results = measure_intruders(cp, bp, progress, done);
       (void)results;

@@ -27,6 +27,11 @@ struct CampaignOptions {
   bool dry_run = false;         // print the members and the batches, run nothing
   std::string output;           // the table (default: campaign.output, with .shard-K-of-N for a shard)
   std::FILE* log = stdout;
+  // Test only (CampaignWorkers.* in tests/test_campaign.cpp): after writing this many finished
+  // member files the process kills itself with SIGKILL, as the OOM killer or a lost node would,
+  // leaving the rest of its batch cut off. Set by `segforce campaign` from
+  // SEGFORCE_TEST_WORKER_DIE_AFTER for worker 1's first attempt only (host/campaign/workers.hpp).
+  std::size_t test_die_after = 0;
 };
 
 struct CampaignRun {
@@ -44,6 +49,8 @@ ResultsTable collect_campaign(const Campaign& c, const Shard& shard = {});
 
 // Where the table of a shard goes: OUTPUT, or OUTPUT without .h5 + ".shard-K-of-N.h5".
 std::string campaign_table_path(const Campaign& c, const Shard& shard, const std::string& override_path = "");
+// TABLE without .h5 + ".shard-K-of-N.h5" (TABLE itself for the whole campaign).
+std::string shard_table_path(const std::string& table, const Shard& shard);
 
 // A Slurm job-array script running the campaign in `shards` parts, one GPU each, and the merge.
 std::string slurm_script(const Campaign& c, int shards, const std::string& exe);

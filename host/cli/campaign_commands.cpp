@@ -2,16 +2,22 @@
 
 #include "host/campaign/analysis.hpp"
 #include "host/campaign/runner.hpp"
+#include "host/campaign/workers.hpp"
 #include "host/io/format.hpp"
 #include "host/io/h5.hpp"
+#include "host/run/kokkos_init.hpp"
+#include "host/run/stop.hpp"
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <limits>
 #include <filesystem>
+#include <limits>
+#include <stdexcept>
+#include <thread>
 #include <unistd.h>
 
 namespace segforce {
@@ -40,6 +46,43 @@ std::string figure_command(const std::string& table, const std::vector<std::stri
   return s;
 }
 
+// Worker processes of one host backend: they share its cores, so more than a few are pointless;
+// the bound only catches typos.
+constexpr int kMaxHostWorkers = 64;
+
+// A command-line value that is not allowed (exit status 2, like a bad case file).
+struct UsageError : std::invalid_argument {
+  using std::invalid_argument::invalid_argument;
+};
+
+// --gpus all|N: the number of worker processes.
+int parse_gpus(const std::string& text) {
+  const bool host = host_backend();
+  const int visible = host ? 1 : visible_device_count();
+  const int most = host ? kMaxHostWorkers : visible;
+  const std::string allowed =
+      host ? "all or a whole number from 1 to " + std::to_string(most) +
+                 " (worker processes; on this CPU backend they share the cores, and all means 1)"
+           : "all or a whole number from 1 to " + std::to_string(most) + " (the devices visible here)";
+  if (!host && visible < 1)
+    throw UsageError("--gpus " + text + ": no device is visible (CUDA_VISIBLE_DEVICES / HIP_VISIBLE_DEVICES?)");
+  if (text == "all") return host ? 1 : visible;
+  const bool digits = !text.empty() && text.size() <= 6 && text.find_first_not_of("0123456789") == std::string::npos;
+  const int n = digits ? std::stoi(text) : 0;
+  if (n < 1 || n > most) throw UsageError("--gpus " + text + ": expected " + allowed);
+  return n;
+}
+
+// The threads the process would have: --threads, else OMP_NUM_THREADS (its first level), else the cores.
+int total_threads(int threads) {
+  if (threads > 0) return threads;
+  if (const char* e = std::getenv("OMP_NUM_THREADS")) {
+    const int n = std::atoi(e);
+    if (n > 0) return n;
+  }
+  return std::max(1u, std::thread::hardware_concurrency());
+}
+
 }  // namespace
 
 CampaignCommands::CampaignCommands(CLI::App& app) {
@@ -47,7 +90,13 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
   campaign_->add_option("file", file_, "campaign file (TOML: [campaign], [[sweep]] blocks, the base case)")
       ->required()
       ->check(CLI::ExistingFile);
-  campaign_->add_option("--shard", shard_, "run the K-th of N disjoint parts (round robin over the members), e.g. 2/8");
+  shard_opt_ = campaign_->add_option("--shard", shard_,
+                                     "run the K-th of N disjoint parts (round robin over the members), e.g. 2/8");
+  gpus_opt_ = campaign_->add_option("--gpus", gpus_,
+                                    "run on N devices of this host, one worker process each (shards 1/N..N/N), "
+                                    "then merge; all: every visible device (1 on a CPU backend)");
+  campaign_->add_option("--worker-retries", worker_retries_,
+                        "with --gpus: restarts of a worker that dies before its shard is given up (default 3)");
   campaign_->add_option("--batch", batch_, "at most this many members per batched engine (1: one by one)");
   campaign_->add_option("--batch-particles", batch_particles_, "at most this many spheres per batched engine");
   campaign_->add_option("-o,--output", output_, "results table (default: campaign.output, .shard-K-of-N for a shard)");
@@ -162,6 +211,86 @@ int CampaignCommands::run_analysis() const {
   return -1;
 }
 
+int CampaignCommands::run_workers(int threads, int device_id) const {
+  if (!campaign_->parsed() || gpus_opt_->count() == 0) return -1;
+  try {
+    if (shard_opt_->count() > 0)
+      throw UsageError("--gpus and --shard exclude each other: --gpus N runs the shards 1/N to N/N itself, one "
+                       "per worker (for shards on several hosts use --shard K/N alone, or --slurm N)");
+    for (const char* other : {"--merge", "--collect", "--slurm"})
+      if (campaign_->count(other) > 0)
+        throw UsageError(std::string("--gpus and ") + other + " exclude each other: " + other + " runs nothing");
+    if (device_id >= 0)
+      throw UsageError("--gpus and --device-id exclude each other: with --gpus N, worker k runs on device k - 1");
+    if (worker_retries_ < 0 || worker_retries_ > 1000)
+      throw UsageError("--worker-retries " + std::to_string(worker_retries_) + ": expected a whole number from 0 to 1000");
+    const int requested = parse_gpus(gpus_);
+    const Campaign c = read_campaign(file_);
+    WorkerPoolOptions o;
+    // More workers than members would only idle.
+    o.workers = std::min(requested, static_cast<int>(c.members.size()));
+    o.device_ids = !host_backend();
+    o.threads_per_worker = std::max(1, total_threads(threads) / o.workers);
+    o.retries = worker_retries_;
+    o.exe = self_exe();
+    o.campaign_file = file_;
+    if (batch_ > 0) o.extra_args.insert(o.extra_args.end(), {"--batch", std::to_string(batch_)});
+    if (batch_particles_ > 0)
+      o.extra_args.insert(o.extra_args.end(), {"--batch-particles", std::to_string(batch_particles_)});
+    o.table = campaign_table_path(c, Shard{}, output_);
+    o.dry_run = dry_run_;
+    if (o.workers < requested)
+      std::printf("--gpus %s: %d workers, one per member (the campaign has %zu)\n", gpus_.c_str(), o.workers,
+                  c.members.size());
+    const WorkerPoolRun r = run_campaign_workers(c, o);
+    if (dry_run_) return 0;
+    const ResultsTable& t = r.table;
+    std::printf("merged %zu shard tables into %s: %zu finished, %zu failed, %zu pending of %zu members, %.0f s\n",
+                r.workers.size(), r.table_path.c_str(), t.count(kMemberFinished), t.count(kMemberFailed),
+                t.count(kMemberPending), t.rows.size(), r.wall_s);
+    for (const auto& n : r.conflicts)
+      std::printf("  warning: %s finished in two tables with different results\n", n.c_str());
+    const std::string again = "segforce campaign " + file_ + " --gpus " + gpus_ +
+                              (output_.empty() ? "" : " -o " + output_);
+    if (r.stop_signal != 0) {
+      std::fprintf(stderr, "segforce: campaign stopped by signal %d; finished members are kept; resume with: %s\n",
+                   r.stop_signal, again.c_str());
+      return kExitInterrupted;
+    }
+    std::size_t gave_up = 0;
+    for (const WorkerOutcome& w : r.workers)
+      if (w.end == WorkerEnd::kGaveUp) {
+        ++gave_up;
+        std::fprintf(stderr, "segforce: worker %d/%d gave up after %d attempts (%s), see %s\n", w.shard.k, w.shard.n,
+                     w.attempts, w.last_exit.c_str(), w.log.c_str());
+      }
+    if (gave_up > 0) {
+      std::fprintf(stderr, "segforce: %zu of %zu workers gave up; their finished members are kept; resume with: %s\n",
+                   gave_up, r.workers.size(), again.c_str());
+      return 4;
+    }
+    if (t.count(kMemberFinished) == t.rows.size()) {
+      std::printf("fit f(R): segforce fit %s\n", r.table_path.c_str());
+      std::printf("figures: %s\n", figure_command(r.table_path, c.figures, "").c_str());
+      return 0;
+    }
+    std::printf("failed members (see /campaign/message in the table) run again with: %s\n", again.c_str());
+    return 4;
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "segforce: %s\n", e.what());
+    return 2;
+  } catch (const CaseError& e) {
+    std::fprintf(stderr, "segforce: case error: %s\n", e.what());
+    return 2;
+  } catch (const IoError& e) {
+    std::fprintf(stderr, "segforce: output error: %s\n", e.what());
+    return 3;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "segforce: error: %s\n", e.what());
+    return 1;
+  }
+}
+
 int CampaignCommands::run_campaign() const {
   const Campaign c = read_campaign(file_);
   CampaignOptions o;
@@ -171,21 +300,17 @@ int CampaignCommands::run_campaign() const {
   o.progress = !quiet_;
   o.dry_run = dry_run_;
   o.output = output_;
+  o.test_die_after = test_worker_die_after();
   if (slurm_ > 0) {
     std::printf("%s", slurm_script(c, slurm_, self_exe()).c_str());
     return 0;
   }
   if (!merge_.empty()) {
-    std::vector<ResultsTable> parts = read_tables(merge_);
-    for (std::size_t k = 0; k < parts.size(); ++k)
-      if (parts[k].campaign_key != c.key)
-        throw CaseError(merge_[k] + " is a table of campaign " + parts[k].campaign_name + " with other members than " +
-                        file_ + " (campaign keys differ)");
     std::vector<std::string> conflicts;
-    const ResultsTable m = merge_results_tables(parts, &conflicts);
+    const ResultsTable m = merge_shard_tables(c, merge_, &conflicts);
     const std::string out = campaign_table_path(c, Shard{}, output_);
     write_results_table(m, out);
-    std::printf("merged %zu tables into %s: %zu finished, %zu failed, %zu pending of %zu members\n", parts.size(),
+    std::printf("merged %zu tables into %s: %zu finished, %zu failed, %zu pending of %zu members\n", merge_.size(),
                 out.c_str(), m.count(kMemberFinished), m.count(kMemberFailed), m.count(kMemberPending), m.rows.size());
     for (const auto& n : conflicts) std::printf("  warning: %s finished in two tables with different results\n", n.c_str());
     return m.count(kMemberPending) + m.count(kMemberFailed) == 0 ? 0 : 4;

@@ -1,7 +1,8 @@
 #pragma once
 // Subcommands for campaigns and their analysis (docs/campaigns.md):
-//   segforce campaign FILE [--shard K/N] [--batch N] [--batch-particles N] [--dry-run]
-//                          [--slurm N] [--merge TABLE...] [--collect] [-o OUT] [-q]
+//   segforce campaign FILE [--shard K/N | --gpus all|N [--worker-retries R]] [--batch N]
+//                          [--batch-particles N] [--dry-run] [--slurm N] [--merge TABLE...]
+//                          [--collect] [-o OUT] [-q]
 //   segforce fit TABLE... [-o FIT.h5] [--all-friction] [--fix NAME=VALUE ...] [--json]
 //   segforce predict R R_rho [--fit FIT.h5] [--phi PHI]
 //   segforce phase TABLE... [--fit FIT.h5] [--phi PHI]
@@ -19,12 +20,18 @@ class CampaignCommands {
   // fit, predict or phase when one was chosen (exit status), else -1. Runs before Kokkos starts.
   int run_analysis() const;
   bool campaign_chosen() const { return campaign_->parsed(); }
+  // campaign --gpus: the parent of the worker processes (host/campaign/workers.hpp), exit status;
+  // else -1. Runs before Kokkos starts: the parent holds no device. `threads` and `device_id` are
+  // the global --threads and --device-id (0 and -1 when not given).
+  int run_workers(int threads, int device_id) const;
   // The campaign subcommand (Kokkos initialised). Exit status.
   int run_campaign() const;
 
  private:
   CLI::App *campaign_, *fit_, *predict_, *phase_;
-  std::string file_, shard_ = "1/1", output_, fit_output_, fit_file_;
+  CLI::Option *shard_opt_ = nullptr, *gpus_opt_ = nullptr;
+  std::string file_, shard_ = "1/1", gpus_, output_, fit_output_, fit_file_;
+  int worker_retries_ = 3;
   std::vector<std::string> merge_, tables_, fix_;
   std::size_t batch_ = 0;
   long batch_particles_ = 0;

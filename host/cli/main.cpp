@@ -64,6 +64,8 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   if (const int rc = campaign.run_analysis(); rc >= 0) return rc;  // no Kokkos needed
+  // campaign --gpus: the parent only starts, watches and merges its workers, on no device.
+  if (const int rc = campaign.run_workers(threads, device_id); rc >= 0) return rc;
 
   if (*summary) {  // no Kokkos needed
     try {

@@ -1,0 +1,87 @@
+#pragma once
+// `segforce campaign FILE --gpus all|N`: one worker process per device of one host
+// (docs/campaigns.md, "Several GPUs of one host").
+//
+// Worker k (1..N) is this executable run again as
+//   segforce [--device-id k-1] [--threads T] campaign FILE --shard k/N -o TABLE.shard-k-of-N.h5 -q ...
+// with its stdout and stderr appended to TABLE.shard-k-of-N.log. Shards are disjoint and cover
+// the campaign, so no member runs twice. A worker that dies (a signal, or an exit status other
+// than 0 and 4, "members failed") is started again on its shard, up to a retry limit; like any
+// campaign run it resumes from the member files: finished members are read, the cut-off one is
+// run again. When every worker is done the parent merges the shard tables into the campaign's
+// own table, the one a one-process run writes.
+//
+// Static shards rather than members claimed at run time: nothing is shared between the workers
+// but the member folder (each writes only its own members' files), a worker's restart needs no
+// bookkeeping, and a resumed pool is the same command again. The price is balance: a shard whose
+// members are slower ends later (round robin mixes the sizes).
+//
+// Signals: each worker runs in its own process group, so that a terminal's Ctrl-C reaches it once,
+// forwarded by the parent; the parent forwards SIGINT and SIGTERM to every worker, waits for them
+// to stop (they keep what they finished) and reports the stop. A worker whose parent dies gets
+// SIGTERM (PR_SET_PDEATHSIG) and stops the same way.
+#include "host/campaign/campaign.hpp"
+#include "host/campaign/table.hpp"
+
+#include <cstdio>
+#include <string>
+#include <vector>
+
+namespace segforce {
+
+struct WorkerPoolOptions {
+  int workers = 1;               // processes, one per device
+  int threads_per_worker = 0;    // each worker's --threads; 0: not passed (the backend's default)
+  bool device_ids = true;        // pass --device-id k-1 to worker k
+  int retries = 3;               // restarts of each worker after it dies
+  std::string exe;               // the executable the workers run (this one: /proc/self/exe)
+  std::string campaign_file;     // FILE as given on the command line
+  std::vector<std::string> extra_args;  // appended to every worker's campaign command (--batch ...)
+  std::string table;             // the campaign's table; the shard tables and logs go beside it
+  bool dry_run = false;          // print the workers' commands, start nothing
+  std::FILE* log = stdout;
+};
+
+enum class WorkerEnd {
+  kDone,      // exited 0 (all its members finished) or 4 (some failed, recorded in its table)
+  kGaveUp,    // died more than `retries` times
+  kStopped,   // stopped by a forwarded SIGINT / SIGTERM
+};
+
+struct WorkerOutcome {
+  Shard shard;
+  int device = -1;
+  int attempts = 0;     // starts, the first included
+  WorkerEnd end = WorkerEnd::kGaveUp;
+  std::string last_exit;  // "exit 0", "killed by signal 9 (Killed)", ...
+  std::string table, log;
+};
+
+struct WorkerPoolRun {
+  std::vector<WorkerOutcome> workers;
+  bool merged = false;      // the shard tables found were merged into `table_path`
+  ResultsTable table;       // the merged table
+  std::string table_path;
+  std::vector<std::string> conflicts;  // members finished in two shard tables with different results
+  int stop_signal = 0;      // the signal that stopped the pool (0: not stopped)
+  double wall_s = 0;
+};
+
+// Starts the workers, restarts those that die, merges their tables. Throws IoError when a log
+// cannot be opened or a worker cannot be started at all.
+WorkerPoolRun run_campaign_workers(const Campaign& c, const WorkerPoolOptions& o);
+
+// Beside a campaign table: TABLE without .h5 + ".shard-K-of-N.log", a worker's log (its table
+// is shard_table_path, host/campaign/runner.hpp).
+std::string worker_log_path(const std::string& table, const Shard& shard);
+
+// Merges shard tables of campaign c (their keys must be c's; throws CaseError naming the file).
+ResultsTable merge_shard_tables(const Campaign& c, const std::vector<std::string>& paths,
+                                std::vector<std::string>* conflicts);
+
+// Test only: SEGFORCE_TEST_WORKER_DIE_AFTER=M makes worker 1 of a pool, on its first attempt,
+// kill itself after writing M finished member files (CampaignOptions::test_die_after); 0 in any
+// other process. The pool tells each worker who it is in SEGFORCE_CAMPAIGN_WORKER=K/N/ATTEMPT.
+std::size_t test_worker_die_after();
+
+}  // namespace segforce
