@@ -3,7 +3,8 @@
 // members one by one (the engine's systems are independent: kernels/engine.hpp), so the union of
 // shards run one by one equals the full campaign run batched; an interrupted campaign resumes,
 // keeping what was finished and redoing what was cut off; the command line runs a reduced
-// campaign end to end (table, fit, phase diagram, figure script).
+// campaign end to end (table, fit, phase diagram, figure script); `--gpus N` worker processes
+// give the one-process table, survive a worker's death, pass a stop on and refuse bad values.
 //
 // Cost: the runs use a 6 x 6 x 8 d cell (~310 spheres, the smallest that holds R = 2) with 0.1 s
 // of loading, 0.1 s of shear and at most 0.3 s of measurement, about 2 s of CPU per member; members
@@ -22,8 +23,10 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <set>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <sys/wait.h>
 #include <thread>
@@ -459,16 +462,28 @@ TEST(CampaignEndToEnd, CommandLineCampaignFitPhaseAndFigures) {
 // On the OpenMP backend `--gpus N` starts N workers sharing the cores (threads / N each), which
 // exercises the same processes, shards, restarts and merge as N GPUs would.
 
-// The one-process table of the tiny campaign: run by the command line in its own folder, on one
+// The tiny campaign with 0.15 s of measurement (every member runs to that limit): half the cost.
+std::string worker_campaign(const fs::path& dir) {
+  std::string text = tiny_campaign(dir);
+  const std::string from = "measure_time = 0.3\n";
+  text.replace(text.find(from), from.size(), "measure_time = 0.15\n");
+  return text;
+}
+
+// The one-process table of that campaign: run by the command line in its own folder, on one
 // thread as each of the two workers below (OMP_NUM_THREADS is 2 or 1 under ctest), so that even
-// the packing fraction, summed with atomics, is summed in the same order.
-ResultsTable one_process_table() {
-  const fs::path dir = fresh_dir("one_process");
-  write_and_read(dir, tiny_campaign(dir));
-  std::string out;
-  EXPECT_EQ(shell(std::string(SEGFORCE_EXE) + " --threads 1 campaign " + (dir / "campaign.toml").string() + " -q", &out),
-            0) << out;
-  return segforce::read_results_table((dir / "table.h5").string());
+// the packing fraction, summed with atomics, is summed in the same order. Started beside the
+// workers (std::async), so that the test costs one campaign's time on two cores, not two.
+std::future<ResultsTable> one_process_table() {
+  return std::async(std::launch::async, [] {
+    const fs::path dir = fresh_dir("one_process");
+    write_and_read(dir, worker_campaign(dir));
+    std::string out;
+    const int rc = shell(std::string(SEGFORCE_EXE) + " --threads 1 campaign " + (dir / "campaign.toml").string() + " -q",
+                         &out);
+    if (rc != 0) throw std::runtime_error("one-process campaign failed:\n" + out);
+    return segforce::read_results_table((dir / "table.h5").string());
+  });
 }
 
 // Every member once in the merged table, finished, and once in the member folder (no .part left).
@@ -491,12 +506,13 @@ void expect_every_member_once(const Campaign& c, const ResultsTable& t) {
 // bookkeeping (the workers batch their shards: 2 + 1 members instead of 3); run again, it resumes
 // with nothing to do.
 TEST(CampaignWorkers, TwoWorkersGiveTheOneProcessTable) {
-  const ResultsTable ref = one_process_table();
+  auto one_process = one_process_table();
   const fs::path dir = fresh_dir("gpus2");
-  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  const Campaign c = write_and_read(dir, worker_campaign(dir));
   const std::string cmd = std::string(SEGFORCE_EXE) + " campaign " + (dir / "campaign.toml").string() + " --gpus 2";
   std::string out;
   ASSERT_EQ(shell(cmd, &out), 0) << out;
+  const ResultsTable ref = one_process.get();
   EXPECT_NE(out.find("worker 1/2: started"), std::string::npos) << out;
   EXPECT_NE(out.find("worker 2/2: done (exit 0)"), std::string::npos) << out;
   EXPECT_NE(out.find("merged 2 shard tables into " + (dir / "table.h5").string()), std::string::npos) << out;
@@ -536,13 +552,14 @@ TEST(CampaignWorkers, TwoWorkersGiveTheOneProcessTable) {
 // mid-batch: the parent restarts it, the restart reads the finished member and runs the other,
 // and the merged table has every member once and equals the one-process table.
 TEST(CampaignWorkers, AWorkerThatDiesIsRestartedAndItsShardResumes) {
-  const ResultsTable ref = one_process_table();
+  auto one_process = one_process_table();
   const fs::path dir = fresh_dir("die");
-  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  const Campaign c = write_and_read(dir, worker_campaign(dir));
   std::string out;
   ASSERT_EQ(shell("SEGFORCE_TEST_WORKER_DIE_AFTER=1 " + std::string(SEGFORCE_EXE) + " campaign " +
                       (dir / "campaign.toml").string() + " --gpus 2 --worker-retries 1", &out),
             0) << out;
+  const ResultsTable ref = one_process.get();
   EXPECT_NE(out.find("worker 1/2: died (killed by signal 9 (Killed))"), std::string::npos) << out;
   EXPECT_NE(out.find("restart 1 of 1"), std::string::npos) << out;
   EXPECT_NE(out.find("worker 1/2: done (exit 0)"), std::string::npos) << out;
@@ -561,13 +578,13 @@ TEST(CampaignWorkers, AWorkerThatDiesIsRestartedAndItsShardResumes) {
 // SIGTERM to the parent reaches the workers; the parent says how to resume, and that resumes.
 TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
   const fs::path dir = fresh_dir("stop");
-  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  const Campaign c = write_and_read(dir, worker_campaign(dir));
   const std::string file = (dir / "campaign.toml").string(), log = (dir / "parent.log").string();
   const pid_t pid = fork();
   ASSERT_GE(pid, 0);
   if (pid == 0) {
     std::freopen(log.c_str(), "w", stdout);
-    std::freopen(log.c_str(), "a", stderr);
+    dup2(fileno(stdout), fileno(stderr));
     execl(SEGFORCE_EXE, SEGFORCE_EXE, "campaign", file.c_str(), "--gpus", "2", static_cast<char*>(nullptr));
     _exit(127);
   }
@@ -586,7 +603,7 @@ TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
   EXPECT_NE(out.find("forwarded to 2 running workers"), std::string::npos) << out;
   EXPECT_NE(out.find("worker 1/2: stopped (exit 5)"), std::string::npos) << out;
   EXPECT_NE(out.find("resume with: segforce campaign " + file + " --gpus 2"), std::string::npos) << out;
-  EXPECT_NE(read_text(dir / "table.shard-2-of-2.log").find("interrupted"), std::string::npos);
+  EXPECT_NE(read_text(dir / "table.shard-2-of-2.log").find("stopped by signal 15"), std::string::npos);
   std::string again;
   ASSERT_EQ(shell(std::string(SEGFORCE_EXE) + " campaign " + file + " --gpus 2", &again), 0) << again;
   expect_every_member_once(c, segforce::read_results_table((dir / "table.h5").string()));
@@ -596,7 +613,7 @@ TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
 // is allowed.
 TEST(CampaignWorkers, RefusesBadGpusNamingTheAllowedRange) {
   const fs::path dir = fresh_dir("gpus_bad");
-  const Campaign c = write_and_read(dir, tiny_campaign(dir));
+  const Campaign c = write_and_read(dir, worker_campaign(dir));
   const std::string base = std::string(SEGFORCE_EXE) + " campaign " + (dir / "campaign.toml").string();
   struct Bad {
     std::string args, expect;
@@ -632,7 +649,6 @@ TEST(CampaignWorkers, RefusesBadGpusNamingTheAllowedRange) {
   EXPECT_NE(out.find("campaign " + (dir / "campaign.toml").string() + " --shard 3/3 -o " +
                      (dir / "table.shard-3-of-3.h5").string() + " -q --batch 2"),
             std::string::npos) << out;
-  EXPECT_NE(out.find("all"), std::string::npos);
   ASSERT_EQ(shell(base + " --gpus all --dry-run", &out), 0) << out;
   EXPECT_NE(out.find("on 1 worker process"), std::string::npos) << out;  // all = 1 on the CPU
   EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";

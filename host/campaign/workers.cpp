@@ -4,6 +4,7 @@
 #include "host/io/h5.hpp"
 #include "host/run/stop.hpp"
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <csignal>
@@ -74,7 +75,7 @@ double seconds_since(std::chrono::steady_clock::time_point t) {
 
 // fork + exec of the worker, its output appended to its log. Everything the child needs is built
 // before the fork: between fork and exec it calls only async-signal-safe functions.
-void start(Worker& w) {
+void start(Worker& w, bool unbind_threads) {
   ++w.out.attempts;
   const int fd = ::open(w.out.log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd < 0) throw IoError(w.out.log + ": cannot open the worker's log: " + std::strerror(errno));
@@ -93,6 +94,11 @@ void start(Worker& w) {
   for (char** e = environ; *e; ++e)
     if (std::strncmp(*e, prefix.c_str(), prefix.size()) != 0) env.emplace_back(*e);
   env.push_back(prefix + id + "/" + std::to_string(w.out.attempts));
+  if (unbind_threads) {  // workers share the cores: bound, each would pin its threads from core 0
+    env.erase(std::remove_if(env.begin(), env.end(), [](const std::string& e) { return e.rfind("OMP_PROC_BIND=", 0) == 0; }),
+              env.end());
+    env.emplace_back("OMP_PROC_BIND=false");
+  }
   std::vector<char*> envp;
   for (const std::string& e : env) envp.push_back(const_cast<char*>(e.c_str()));
   envp.push_back(nullptr);
@@ -189,7 +195,7 @@ WorkerPoolRun run_campaign_workers(const Campaign& c, const WorkerPoolOptions& o
 
   install_stop_handlers();
   for (Worker& w : workers) {
-    start(w);
+    start(w, !o.device_ids);
     std::fprintf(o.log, "%s: started, pid %d, %zu member%s, log %s\n", who(w).c_str(), static_cast<int>(w.pid),
                  w.members, w.members == 1 ? "" : "s", w.out.log.c_str());
   }
@@ -225,7 +231,7 @@ WorkerPoolRun run_campaign_workers(const Campaign& c, const WorkerPoolOptions& o
         std::fprintf(o.log, "%s: died (%s) after %.1f s; restart %d of %d: its shard resumes (log %s)\n",
                      who(w).c_str(), w.out.last_exit.c_str(), s, w.out.attempts, o.retries, w.out.log.c_str());
         std::fflush(o.log);
-        start(w);
+        start(w, !o.device_ids);
         continue;
       } else {
         w.out.end = WorkerEnd::kGaveUp;

@@ -20,6 +20,9 @@
 // forwarded by the parent; the parent forwards SIGINT and SIGTERM to every worker, waits for them
 // to stop (they keep what they finished) and reports the stop. A worker whose parent dies gets
 // SIGTERM (PR_SET_PDEATHSIG) and stops the same way.
+//
+// Without device ids (a host backend) the workers share the cores: each gets threads / N and
+// OMP_PROC_BIND=false, since bound threads of every worker would be pinned from the same core.
 #include "host/campaign/campaign.hpp"
 #include "host/campaign/table.hpp"
 
