@@ -629,6 +629,7 @@ TEST(CampaignWorkers, RefusesBadGpusNamingTheAllowedRange) {
       {"--gpus 2 --collect", "--gpus and --collect exclude each other"},
       {"--device-id 1 --gpus 2", "--gpus and --device-id exclude each other"},
       {"--gpus 2 --worker-retries -3", "--worker-retries -3: expected a whole number from 0 to 1000"},
+      {"--worker-retries 2", "--worker-retries is an option of --gpus"},
   };
   for (const Bad& b : bad) {
     std::string args = b.args, out;

@@ -212,7 +212,12 @@ int CampaignCommands::run_analysis() const {
 }
 
 int CampaignCommands::run_workers(int threads, int device_id) const {
-  if (!campaign_->parsed() || gpus_opt_->count() == 0) return -1;
+  if (!campaign_->parsed()) return -1;
+  if (gpus_opt_->count() == 0) {
+    if (campaign_->count("--worker-retries") == 0) return -1;
+    std::fprintf(stderr, "segforce: --worker-retries is an option of --gpus (restarts of its worker processes)\n");
+    return 2;
+  }
   try {
     if (shard_opt_->count() > 0)
       throw UsageError("--gpus and --shard exclude each other: --gpus N runs the shards 1/N to N/N itself, one "
