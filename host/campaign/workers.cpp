@@ -95,8 +95,8 @@ void start(Worker& w, bool unbind_threads) {
     if (std::strncmp(*e, prefix.c_str(), prefix.size()) != 0) env.emplace_back(*e);
   env.push_back(prefix + id + "/" + std::to_string(w.out.attempts));
   if (unbind_threads) {  // workers share the cores: bound, each would pin its threads from core 0
-    env.erase(std::remove_if(env.begin(), env.end(), [](const std::string& e) { return e.rfind("OMP_PROC_BIND=", 0) == 0; }),
-              env.end());
+    const auto bind = [](const std::string& e) { return e.rfind("OMP_PROC_BIND=", 0) == 0; };
+    env.erase(std::remove_if(env.begin(), env.end(), bind), env.end());
     env.emplace_back("OMP_PROC_BIND=false");
   }
   std::vector<char*> envp;
@@ -172,8 +172,8 @@ WorkerPoolRun run_campaign_workers(const Campaign& c, const WorkerPoolOptions& o
     w.args = {o.exe};
     if (o.device_ids) w.args.insert(w.args.end(), {"--device-id", std::to_string(k - 1)});
     if (o.threads_per_worker > 0) w.args.insert(w.args.end(), {"--threads", std::to_string(o.threads_per_worker)});
-    w.args.insert(w.args.end(), {"campaign", o.campaign_file, "--shard", std::to_string(k) + "/" + std::to_string(o.workers),
-                                 "-o", w.out.table, "-q"});
+    const std::string shard = std::to_string(k) + "/" + std::to_string(o.workers);
+    w.args.insert(w.args.end(), {"campaign", o.campaign_file, "--shard", shard, "-o", w.out.table, "-q"});
     w.args.insert(w.args.end(), o.extra_args.begin(), o.extra_args.end());
   }
   std::fprintf(o.log, "campaign %s: %zu members on %d worker process%s (%s), %s, up to %d restart%s each\n",
