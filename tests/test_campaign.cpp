@@ -575,6 +575,28 @@ TEST(CampaignWorkers, AWorkerThatDiesIsRestartedAndItsShardResumes) {
   EXPECT_EQ(t.at(2, "batch_members"), 1);  // the cut-off member, rerun alone
 }
 
+// With no restart left the dead worker is given up: the others finish, its finished member is in
+// the merged table (written from the member files), its cut-off one is pending, the exit status
+// is 4 and the parent names the worker's log.
+TEST(CampaignWorkers, AWorkerOutOfRestartsIsGivenUpKeepingItsFinishedMembers) {
+  const fs::path dir = fresh_dir("give_up");
+  const Campaign c = write_and_read(dir, worker_campaign(dir));
+  std::string out;
+  EXPECT_EQ(shell("SEGFORCE_TEST_WORKER_DIE_AFTER=1 " + std::string(SEGFORCE_EXE) + " campaign " +
+                      (dir / "campaign.toml").string() + " --gpus 2 --worker-retries 0", &out),
+            4) << out;
+  EXPECT_NE(out.find("worker 1/2: died (killed by signal 9 (Killed)) after"), std::string::npos) << out;
+  EXPECT_NE(out.find("1 attempts, no restart left"), std::string::npos) << out;
+  EXPECT_NE(out.find("worker 1/2 gave up after 1 attempts"), std::string::npos) << out;
+  EXPECT_NE(out.find((dir / "table.shard-1-of-2.log").string()), std::string::npos) << out;
+  EXPECT_NE(out.find("resume with: segforce campaign"), std::string::npos) << out;
+  const ResultsTable t = segforce::read_results_table((dir / "table.h5").string());
+  EXPECT_EQ(t.at(0, "status"), segforce::kMemberFinished);  // worker 1's, before it died
+  EXPECT_EQ(t.at(1, "status"), segforce::kMemberFinished);  // worker 2's
+  EXPECT_EQ(t.at(2, "status"), segforce::kMemberPending);   // cut off
+  EXPECT_FALSE(fs::exists(c.members[2].file));
+}
+
 // SIGTERM to the parent reaches the workers; the parent says how to resume, and that resumes.
 TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
   const fs::path dir = fresh_dir("stop");
