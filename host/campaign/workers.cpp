@@ -2,6 +2,7 @@
 
 #include "host/campaign/runner.hpp"
 #include "host/io/h5.hpp"
+#include "host/io/run_info.hpp"
 #include "host/run/stop.hpp"
 
 #include <algorithm>
@@ -43,15 +44,6 @@ std::string wait_text(int status) {
   if (WIFSIGNALED(status))
     return "killed by signal " + std::to_string(WTERMSIG(status)) + " (" + strsignal(WTERMSIG(status)) + ")";
   return "wait status " + std::to_string(status);
-}
-
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
 }
 
 std::string command_text(const std::vector<std::string>& args) {
