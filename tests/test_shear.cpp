@@ -268,9 +268,8 @@ TEST(ShearCell, SteadyShearAtTwoPressuresAndTwoRates) {
   //    material above a plane: the lid's mean force is P0 L W and the lid's weight is not
   //    applied; the kinetic part of the stress is included). One 1 d slab averaged over 0.4 s
   //    scatters by 2-3 % (printed), so the check is on the mean over the 16 bulk slabs of the
-  //    four runs: within 2 %, or within 3 standard errors (sd / sqrt(16)) where those exceed
-  //    2 %; the standard error must stay below 1 %. (A 2 % check at 3 SE needs about twice the
-  //    averaging time, i.e. ~1.6 s of shear per run, beyond this file's budget.)
+  //    four runs: within 2 % (the tolerance), with a standard error (sd / sqrt(16))
+  //    below 1 % so that 2 % is resolved (measured: mean 1.0037, se 0.0052).
   std::vector<double> all;
   for (const ShearRun& run : runs) {
     SCOPED_TRACE(run.tag);
@@ -291,7 +290,7 @@ TEST(ShearCell, SteadyShearAtTwoPressuresAndTwoRates) {
     std::printf("[shear] sigma_zz / (P0 + weight above), %zu bulk slabs: mean %.4f, sd %.4f, se %.4f\n", all.size(), m,
                 sd, se);
     EXPECT_LT(se, 0.01) << "sigma_zz no longer resolved";
-    EXPECT_NEAR(m, 1.0, std::max(0.02, 3 * se)) << "sigma_zz, mean over the bulk slabs of the four runs";
+    EXPECT_NEAR(m, 1.0, 0.02) << "sigma_zz, mean over the bulk slabs of the four runs";
   }
 
   // 4. x-momentum of the bed in steady state: the lid pulls it forward (top_wall_fx, the force
