@@ -25,6 +25,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <random>
 #include <string>
 #include <thread>
@@ -271,15 +272,20 @@ std::string text_of(const std::string& path) {
   return s.str();
 }
 
-TEST(Faults, SigtermWritesACheckpointAndTheCommandLineContinuesFromIt) {
-  const fs::path dir = fs::temp_directory_path() / "segforce_fault_sigterm";
+// Starts `segforce run` of the case `case_text(out)` in a fresh folder `name`, stops it with
+// SIGTERM once it is computing, checks the exit status, the message (`message`, with CASE and
+// CKPT replaced by the paths), the summary and the checkpoint (of job `job` unless empty), then
+// continues it from the checkpoint for 5 ms of simulated time and stops it again with --stop-at.
+void sigterm_and_continue(const char* name, const std::function<std::string(const std::string&)>& case_text,
+                          std::string message, const std::string& job) {
+  const fs::path dir = fs::temp_directory_path() / name;
   fs::remove_all(dir);
   fs::create_directories(dir);
   const std::string out = (dir / "run.h5").string(), ckpt = default_checkpoint_path(out);
-  const std::string case_file = (dir / "long.toml").string(), log = (dir / "log.txt").string();
-  // shear_time = 1000 s: the run is sure to be inside its time loop when the signal comes.
-  std::ofstream(case_file) << "[run]\nsettle_time = 0.05\nshear_time = 1000\nprogress = false\noutput = \"" << out
-                           << "\"\n[bed]\nlength = 7\nwidth = 6\nheight = 10\n[shear]\npressure = 600\n";
+  const std::string case_file = (dir / "case.toml").string(), log = (dir / "log.txt").string();
+  std::ofstream(case_file) << case_text(out);
+  for (const auto& [key, value] : {std::pair<std::string, std::string>{"CASE", case_file}, {"CKPT", ckpt}})
+    for (std::size_t at; (at = message.find(key)) != std::string::npos;) message.replace(at, key.size(), value);
   const pid_t pid = spawn({SEGFORCE_EXE, "run", case_file, "-q"}, log);
   ASSERT_GT(pid, 0);
   const auto t0 = std::chrono::steady_clock::now();
@@ -290,14 +296,16 @@ TEST(Faults, SigtermWritesACheckpointAndTheCommandLineContinuesFromIt) {
   EXPECT_EQ(wait_exit(pid), kExitInterrupted) << text_of(log);
   const std::string said = text_of(log);
   EXPECT_NE(said.find("stopped by SIGTERM"), std::string::npos) << said;
-  EXPECT_NE(said.find("--restart " + ckpt), std::string::npos) << said;
+  EXPECT_NE(said.find(message), std::string::npos) << said;
   const nlohmann::json j = summarize(out);
   EXPECT_EQ(j["status"], "unfinished");
   EXPECT_EQ(j["run"].value("interrupted_by", ""), "SIGTERM");
   const Checkpoint c = read_checkpoint(ckpt);
+  if (!job.empty()) {
+    EXPECT_EQ(c.job, job);
+  }
   EXPECT_GT(c.step, 0);
 
-  // Continue for 5 ms of simulated time and stop again.
   char stop_at[32];
   std::snprintf(stop_at, sizeof stop_at, "%.6f", c.time + 0.005);
   const pid_t again = spawn({SEGFORCE_EXE, "run", case_file, "-q", "--restart", ckpt, "--stop-at", stop_at}, log);
@@ -309,45 +317,28 @@ TEST(Faults, SigtermWritesACheckpointAndTheCommandLineContinuesFromIt) {
   fs::remove_all(dir);
 }
 
+TEST(Faults, SigtermWritesACheckpointAndTheCommandLineContinuesFromIt) {
+  // shear_time = 1000 s: the run is sure to be inside its time loop when the signal comes.
+  sigterm_and_continue(
+      "segforce_fault_sigterm",
+      [](const std::string& out) {
+        return "[run]\nsettle_time = 0.05\nshear_time = 1000\nprogress = false\noutput = \"" + out +
+               "\"\n[bed]\nlength = 7\nwidth = 6\nheight = 10\n[shear]\npressure = 600\n";
+      },
+      "--restart CKPT", "");
+}
+
 // The same for an intruder run, whichever of its phases the signal meets.
 TEST(Faults, SigtermStopsAnIntruderRunWithACheckpointAndTheCommandLineContinuesIt) {
-  const fs::path dir = fs::temp_directory_path() / "segforce_fault_sigterm_intruder";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  const std::string out = (dir / "run.h5").string(), ckpt = default_checkpoint_path(out);
-  const std::string case_file = (dir / "intruder.toml").string(), log = (dir / "log.txt").string();
   // measure_time = 1000 s: the run is sure to be inside one of its phases when the signal comes.
-  std::ofstream(case_file) << "[run]\nsettle_time = 0.02\nshear_time = 0.02\nprogress = false\noutput = \"" << out
-                           << "\"\n[bed]\nlength = 5\nwidth = 5\nheight = 8\n[intruder]\nsize_ratio = 1.5\n"
-                              "settle_in_time = 0.01\nmeasure_time = 1000\ntarget_rel_error = 0\n";
-  const pid_t pid = spawn({SEGFORCE_EXE, "run", case_file, "-q"}, log);
-  ASSERT_GT(pid, 0);
-  const auto t0 = std::chrono::steady_clock::now();
-  while (!fs::exists(out + ".part") && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
-  kill(pid, SIGTERM);
-  EXPECT_EQ(wait_exit(pid), kExitInterrupted) << text_of(log);
-  const std::string said = text_of(log);
-  EXPECT_NE(said.find("stopped by SIGTERM"), std::string::npos) << said;
-  EXPECT_NE(said.find("continue with: segforce run " + case_file + " --restart " + ckpt), std::string::npos) << said;
-  const nlohmann::json j = summarize(out);
-  EXPECT_EQ(j["status"], "unfinished");
-  EXPECT_EQ(j["run"].value("interrupted_by", ""), "SIGTERM");
-  const Checkpoint c = read_checkpoint(ckpt);
-  EXPECT_EQ(c.job, "intruder");
-  EXPECT_GT(c.step, 0);
-
-  // Continue for 5 ms of simulated time and stop again.
-  char stop_at[32];
-  std::snprintf(stop_at, sizeof stop_at, "%.6f", c.time + 0.005);
-  const pid_t again = spawn({SEGFORCE_EXE, "run", case_file, "-q", "--restart", ckpt, "--stop-at", stop_at}, log);
-  EXPECT_EQ(wait_exit(again), kExitInterrupted) << text_of(log);
-  const nlohmann::json j2 = summarize(out);
-  EXPECT_EQ(j2["run"].value("interrupted_by", ""), "--stop-at");
-  EXPECT_DOUBLE_EQ(j2["run"].value("restarts", 0.0), 1.0);
-  EXPECT_GT(read_checkpoint(ckpt).step, c.step);
-  fs::remove_all(dir);
+  sigterm_and_continue(
+      "segforce_fault_sigterm_intruder",
+      [](const std::string& out) {
+        return "[run]\nsettle_time = 0.02\nshear_time = 0.02\nprogress = false\noutput = \"" + out +
+               "\"\n[bed]\nlength = 5\nwidth = 5\nheight = 8\n[intruder]\nsize_ratio = 1.5\n"
+               "settle_in_time = 0.01\nmeasure_time = 1000\ntarget_rel_error = 0\n";
+      },
+      "continue with: segforce run CASE --restart CKPT", "intruder");
 }
 
 }  // namespace
