@@ -51,8 +51,9 @@ std::string device_name() {
 #endif
 }
 
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
+std::string utc_now() { return utc_text(std::time(nullptr)); }
+
+std::string utc_text(std::time_t t) {
   std::tm tm{};
   gmtime_r(&t, &tm);
   char buf[32];

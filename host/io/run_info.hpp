@@ -3,13 +3,15 @@
 // run metadata of docs/output-format.md): version, commit, backend, device, threads, host.
 #include "host/io/h5.hpp"
 
+#include <ctime>
 #include <string>
 
 namespace segforce {
 
 // The compute device: the GPU's name on CUDA and HIP, the CPU model otherwise.
 std::string device_name();
-// Current UTC time as ISO 8601 (2025-01-31T12:00:00Z).
+// A time as UTC ISO 8601 (2025-01-31T12:00:00Z), and the current one.
+std::string utc_text(std::time_t t);
 std::string utc_now();
 
 // Writes format, format_version, job and the program/machine facts as root attributes, and

@@ -733,14 +733,7 @@ void write_intruder_output(const IntruderCase& c, const IntruderResult& res, con
   // Run metadata of docs/output-format.md. The file is written at the end, so "started" is the
   // end less the run's wall time; campaign members keep no checkpoint (and so never restart).
   write_run_info(out, "segforce-result", "intruder");
-  {
-    const std::time_t t0 = std::time(nullptr) - static_cast<std::time_t>(std::lround(res.wall_s));
-    std::tm tm{};
-    gmtime_r(&t0, &tm);
-    char buf[32];
-    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-    out.attr("/", "started", std::string(buf));
-  }
+  out.attr("/", "started", utc_text(std::time(nullptr) - static_cast<std::time_t>(std::lround(res.wall_s))));
   out.attr("/", "checkpoint", "");
   out.attr("/", "restarts", 0.0);
   for (const auto& [k, v] : resolved.resolved()) out.attr("/case", k, v);
