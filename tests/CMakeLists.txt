@@ -40,6 +40,10 @@ if(SEGFORCE_PYTHON3 AND _segforce_h5py EQUAL 0)
     set_tests_properties(OutputFiles.H5pyAndXdmfSchema.t${_t} PROPERTIES TIMEOUT 600
       ENVIRONMENT "OMP_NUM_THREADS=${_t};OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE")
   endforeach()
+  add_test(NAME Scripts.CombineReplicasInverseVarianceMean
+    COMMAND ${SEGFORCE_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/combine_replicas_test.py
+            ${PROJECT_SOURCE_DIR}/scripts/combine_replicas.py ${CMAKE_CURRENT_BINARY_DIR}/combine_replicas)
+  set_tests_properties(Scripts.CombineReplicasInverseVarianceMean PROPERTIES TIMEOUT 60)
 else()
   message(STATUS "segforce: no /usr/bin/python3 with h5py and numpy: the HDF5 / XDMF file checks are left out")
 endif()
