@@ -148,6 +148,29 @@ TEST(FOfRFit, RefusesTooFewPointsAndBadErrors) {
   EXPECT_NE(bad.message.find("point 2"), std::string::npos) << bad.message;
 }
 
+// Data that carry no trace of the small-R drop (here y = 1 + 3.55 exp(-R / 2.94) exactly, i.e.
+// c1 = 0: then R1 is arbitrary) cannot determine all four parameters: every start ends on the
+// flat valley c1 -> 0 where the normal matrix is singular. The fit must say so, naming the
+// parameters along the flat direction and the --fix that gets a result, not "no convergence";
+// and with c1 held at 0 the other two come back.
+TEST(FOfRFit, UndeterminedParametersAreNamedWithTheFixThatHelps) {
+  std::vector<double> R, y, sy;
+  for (double r : {2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0}) {
+    R.push_back(r);
+    y.push_back(1 + 3.55 * std::exp(-r / 2.94));
+    sy.push_back(0.02);
+  }
+  const segforce::FitResult f = segforce::fit_f_of_R(R, y, sy);
+  ASSERT_FALSE(f.ok) << "c1 and R1 cannot both be determined without points where the drop is";
+  EXPECT_NE(f.message.find("do not determine all 4 parameters"), std::string::npos) << f.message;
+  EXPECT_NE(f.message.find("--fix"), std::string::npos) << f.message;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const segforce::FitResult held = segforce::fit_f_of_R(R, y, sy, {0.0, nan, 1.0, nan});
+  ASSERT_TRUE(held.ok) << held.message;
+  EXPECT_NEAR(held.p(1), 3.55, 1e-6);
+  EXPECT_NEAR(held.p(3), 2.94, 1e-6);
+}
+
 TEST(Predict, RiseSinkAndMarginFollowTheNeutralCurve) {
   segforce::ForceModel m;  // the paper's
   const double fn = m.phi * f_of_R(2.0, m.p);

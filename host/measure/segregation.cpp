@@ -1,5 +1,7 @@
 #include "host/measure/segregation.hpp"
 
+#include "host/io/format.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -90,6 +92,9 @@ FitResult fit_f_of_R(const std::vector<double>& R, const std::vector<double>& y,
                                                         std::to_string(R.size())
                                                   : "no start converged";
   if (nf == 0) best.message = "every parameter is fixed: nothing to fit";
+  std::string last_failure;
+  double flat_chi2 = std::numeric_limits<double>::infinity();  // the best start that failed
+  Eigen::VectorXd flat_p;
   if (static_cast<int>(R.size()) > nf && nf > 0)
     for (const Eigen::VectorXd& s : starts) {
       FitResult r = fit_weighted(model, R, y, sy, {}, s, opt);
@@ -97,11 +102,46 @@ FitResult fit_f_of_R(const std::vector<double>& R, const std::vector<double>& y,
         best.message = r.message;
         break;
       }
-      if (!r.ok) continue;
+      if (!r.ok) {
+        if (r.p.allFinite() && std::isfinite(r.chi2) && r.chi2 < flat_chi2) {
+          flat_chi2 = r.chi2;
+          flat_p = r.p;
+          last_failure = r.message;
+        }
+        continue;
+      }
       // Prefer minima with both length scales inside their range (see below).
       const bool in = interior(expand(r.p)), best_in = best.ok && interior(expand(best.p));
       if ((in && !best_in) || (in == best_in && r.chi2 < best.chi2 * (1 - 1e-12))) best = r;
     }
+  if (!best.ok && best.message == "no start converged" && flat_p.size() == nf) {
+    // Every start ended where the normal matrix is singular (or did not converge): name the
+    // flattest direction of chi^2 at the best of them, so that the user knows what to fix.
+    Eigen::MatrixXd JtJ = Eigen::MatrixXd::Zero(nf, nf);
+    Eigen::VectorXd g(nf);
+    for (std::size_t i = 0; i < R.size(); ++i) {
+      model(R[i], flat_p, &g, nullptr);
+      g /= sy[i];
+      JtJ += g * g.transpose();
+    }
+    Eigen::VectorXd scale = JtJ.diagonal().cwiseSqrt();
+    for (int i = 0; i < nf; ++i) scale(i) = scale(i) > 0 ? 1 / scale(i) : 1;
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(scale.asDiagonal() * JtJ * scale.asDiagonal());
+    const Eigen::VectorXd dir = eig.eigenvectors().col(0);  // smallest eigenvalue first
+    const char* names[4] = {"c1", "c2", "R1", "R2"};
+    std::string along, fix;
+    const Eigen::VectorXd paper = paper_f_parameters();
+    for (int i = 0; i < nf; ++i)
+      if (std::fabs(dir(i)) > 0.3) {
+        along += format("%s%s %+.2f", along.empty() ? "" : ", ", names[free[i]], dir(i));
+        if (fix.empty()) fix = format("%s=%g", names[free[i]], paper(free[i]));
+      }
+    best.message = format(
+        "the data do not determine all %d parameters: the best of %zu starts (chi2 %.4g) ends where chi2 is flat "
+        "along (%s) (%s); hold one of them, e.g. segforce fit --fix %s (the paper's value), or add points at the R "
+        "where f(R) changes fastest",
+        nf, starts.size(), flat_chi2, along.c_str(), last_failure.c_str(), fix.c_str());
+  }
   // Back to all four parameters; fixed ones have zero error and covariance.
   FitResult out = best;
   out.p = Eigen::VectorXd::Constant(4, std::numeric_limits<double>::quiet_NaN());
