@@ -132,16 +132,36 @@ def shade_sink(ax, y0=1.0):
     ax.set_ylim(lo, hi)
 
 
+def replica_means(x, y, e):
+    """Inverse-variance means of the members that share an x (replicas: other bed seeds), with
+    their standard errors; where a member has no positive error, the plain mean (error NaN)."""
+    ux = np.unique(x)
+    my, me = np.empty(len(ux)), np.empty(len(ux))
+    for i, v in enumerate(ux):
+        s = x == v
+        w = np.where(e[s] > 0, 1.0 / np.where(e[s] > 0, e[s], 1.0) ** 2, 0.0)
+        if np.all(w > 0):
+            my[i], me[i] = np.sum(w * y[s]) / np.sum(w), 1.0 / np.sqrt(np.sum(w))
+        else:
+            my[i], me[i] = np.mean(y[s]), np.nan
+    return ux, my, me
+
+
 def by_value(ax, d, key, ycol, fmt_label, x="R", errors=True):
-    """One series per value of d[key]."""
+    """One series per value of d[key]; where several members share an x (replicas), each member is
+    a faint point and the line joins their inverse-variance means."""
     vals = sorted(set(d[key]))
     colors = plt.cm.viridis(np.linspace(0.0, 0.9, max(len(vals), 1)))
     for k, v in enumerate(vals):
         s = d[key] == v
-        order = np.argsort(d[x][s])
-        ax.errorbar(d[x][s][order], d[ycol][s][order], yerr=d[ycol + "_err"][s][order] if errors else None,
-                    fmt=MARKERS[k % len(MARKERS)] + "-", color=colors[k], ms=5, lw=0.8, capsize=2,
-                    label=fmt_label(v))
+        xs, ys, es = d[x][s], d[ycol][s], d[ycol + "_err"][s]
+        ux, my, me = replica_means(xs, ys, es)
+        replicas = len(ux) < len(xs)
+        if replicas:
+            ax.errorbar(xs, ys, yerr=es if errors else None, fmt=MARKERS[k % len(MARKERS)], color=colors[k], ms=3,
+                        lw=0.5, capsize=1, alpha=0.3)
+        ax.errorbar(ux, my, yerr=me if errors else None, fmt=MARKERS[k % len(MARKERS)] + "-", color=colors[k], ms=5,
+                    lw=0.8, capsize=2, label=fmt_label(v) + (" (mean of replicas)" if replicas else ""))
     return vals, colors
 
 
@@ -264,6 +284,10 @@ def fig3a(d, outdir, fit):
     if len(m["R"]):
         ax.errorbar(m["R"], m["f_over_buoyancy"], yerr=m["f_over_buoyancy_err"], fmt="o", ms=3.5, capsize=1.5,
                     alpha=0.75, label=f"{len(m['R'])} tethered members")
+        ux, my, me = replica_means(m["R"], m["f_over_buoyancy"], m["f_over_buoyancy_err"])
+        if len(ux) < len(m["R"]):
+            ax.errorbar(ux, my, yerr=me, fmt="s", color="k", mfc="white", ms=5, capsize=2, zorder=5,
+                        label="inverse-variance mean per $R$")
     else:
         empty(ax, "Fig. 3a")
     label = fit["source"]
