@@ -107,6 +107,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
 
   geom_ = GeometryView("segforce::Engine::geometry", S);
   control_ = ControlView("segforce::Engine::control", S);
+  control_mirror_ = Kokkos::create_mirror_view(control_);
   {
     auto gh = Kokkos::create_mirror_view(geom_);
     for (index_t s = 0; s < S; ++s) gh(s) = geom_host_[s];
@@ -183,9 +184,8 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
 }
 
 void Engine::push_controls() {
-  auto ch = Kokkos::create_mirror_view(control_);
-  for (std::size_t s = 0; s < controls_host_.size(); ++s) ch(s) = controls_host_[s];
-  Kokkos::deep_copy(control_, ch);
+  for (std::size_t s = 0; s < controls_host_.size(); ++s) control_mirror_(s) = controls_host_[s];
+  Kokkos::deep_copy(control_, control_mirror_);
 }
 
 void Engine::rebuild() {

@@ -114,9 +114,11 @@ class Engine {
   // forces and controls are the saved ones, so the next step() is the one the run would have made.
   void restore(const EngineState& state);
 
-  // Adds this instant's z-profile slab sums (kernels/profiles.hpp) into acc (S x nslab x NCOL).
-  void accumulate_profiles(const Kokkos::View<ProfileSpec*, MemSpace>& spec, const ProfileView& acc) const {
-    segforce::accumulate_profiles(state_, list_, geom_, force_params_, spec, acc, all_plan_, index_of_gid_);
+  // Adds this instant's z-profile slab sums (kernels/profiles.hpp) into acc (S x nslab x NCOL);
+  // `scratch` is the caller's, kept between calls (sized on first use).
+  void accumulate_profiles(const Kokkos::View<ProfileSpec*, MemSpace>& spec, const ProfileView& acc,
+                           ProfileView& scratch) const {
+    segforce::accumulate_profiles(state_, list_, geom_, force_params_, spec, acc, scratch, all_plan_, index_of_gid_);
   }
 
   // Touching partners per particle and, with `pairs`, the touching pairs with their normal forces.
@@ -132,6 +134,8 @@ class Engine {
   const IndexView& index_of_gid() const { return index_of_gid_; }
   index_t nsystems() const { return static_cast<index_t>(geom_host_.size()); }
   const SystemGeometry& geometry(index_t s) const { return geom_host_[s]; }
+  // Every system's geometry on the device, for kernels of other classes (kernels/intruder_stats.hpp).
+  const GeometryView& geometries() const { return geom_; }
   const EngineConfig& config() const { return config_; }
   long step_count() const { return step_; }
   long rebuild_count() const { return rebuilds_; }
@@ -147,6 +151,9 @@ class Engine {
   std::vector<SystemControl> controls_host_;
   GeometryView geom_;
   ControlView control_;
+  // Its host mirror, made once: push_controls runs every step, and a mirror of a device View is
+  // an allocation each time it is made.
+  decltype(Kokkos::create_mirror_view(ControlView())) control_mirror_;
   ParticleState state_, scratch_;
   CellBins bins_;
   NeighborList list_, old_list_;

@@ -2,44 +2,53 @@
 
 namespace segforce {
 
-ShellCounts shell_counts(const ParticleState& state, const SystemGeometry& g, gid_t self, const Vec3& centre,
-                         double r_centre, double shell_radius) {
+IntruderProbes::IntruderProbes(const std::vector<ProbeTarget>& per_system)
+    : targets_("segforce::IntruderProbes::targets", per_system.size()),
+      kin_("segforce::IntruderProbes::kinematics", per_system.size()),
+      counts_("segforce::IntruderProbes::counts", per_system.size()) {
+  auto th = Kokkos::create_mirror_view(targets_);
+  for (std::size_t s = 0; s < per_system.size(); ++s) th(s) = per_system[s];
+  Kokkos::deep_copy(targets_, th);
+  kin_h_ = Kokkos::create_mirror_view(kin_);
+  counts_h_ = Kokkos::create_mirror_view(counts_);
+}
+
+void IntruderProbes::read(const ParticleState& state, const IndexView& index_of_gid, const GeometryView& geom,
+                          bool shells) {
   auto x = state.x;
+  auto v = state.v;
+  auto targets = targets_;
+  auto kin = kin_;
+  auto counts = counts_;
+  Kokkos::parallel_for(
+      "segforce::IntruderProbes::read", Kokkos::RangePolicy<ExecSpace>(0, static_cast<index_t>(targets.extent(0))),
+      KOKKOS_LAMBDA(index_t s) {
+        const index_t i = index_of_gid(targets(s).gid);
+        for (int a = 0; a < 3; ++a) {
+          kin(s, a) = x(i, a);
+          kin(s, 3 + a) = v(i, a);
+        }
+        counts(s, 0) = counts(s, 1) = 0;
+      });
+  Kokkos::deep_copy(kin_h_, kin_);
+  if (!shells) return;
   auto radius = state.radius;
   auto mobility = state.mobility;
   auto gid = state.gid;
-  const double shell2 = shell_radius * shell_radius;
-  long nn = 0, nc = 0;
-  Kokkos::parallel_reduce(
-      "segforce::shell_counts", Kokkos::RangePolicy<ExecSpace>(g.begin, g.end),
-      KOKKOS_LAMBDA(index_t i, long& a, long& b) {
-        if (mobility(i) != MOBILE || gid(i) == self) return;
-        const Vec3 dx = minimum_image(g, load(x, i) - centre);
-        const double r2 = norm2(dx);
-        if (r2 >= shell2) return;
-        ++a;
-        const double touch = radius(i) + r_centre;
-        if (r2 < touch * touch) ++b;
-      },
-      nn, nc);
-  return {nn, nc};
-}
-
-void particle_of_gid(const ParticleState& state, const IndexView& index_of_gid, gid_t g, Vec3& x, Vec3& v) {
-  auto xs = state.x;
-  auto vs = state.v;
-  Kokkos::View<double[6], MemSpace> out("segforce::particle_of_gid");
+  auto sys = state.system;
   Kokkos::parallel_for(
-      "segforce::particle_of_gid", Kokkos::RangePolicy<ExecSpace>(0, 1), KOKKOS_LAMBDA(int) {
-        const index_t i = index_of_gid(g);
-        for (int a = 0; a < 3; ++a) {
-          out(a) = xs(i, a);
-          out(3 + a) = vs(i, a);
-        }
+      "segforce::IntruderProbes::shells", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
+        const index_t s = sys(i);
+        const ProbeTarget t = targets(s);
+        if (mobility(i) != MOBILE || gid(i) == t.gid) return;
+        const Vec3 centre(kin(s, 0), kin(s, 1), kin(s, 2));
+        const double r2 = norm2(minimum_image(geom(s), load(x, i) - centre));
+        if (r2 >= t.shell_radius * t.shell_radius) return;
+        Kokkos::atomic_add(&counts(s, 0), 1L);
+        const double touch = radius(i) + t.radius;
+        if (r2 < touch * touch) Kokkos::atomic_add(&counts(s, 1), 1L);
       });
-  auto h = Kokkos::create_mirror_view_and_copy(HostSpace(), out);
-  x = Vec3(h(0), h(1), h(2));
-  v = Vec3(h(3), h(4), h(5));
+  Kokkos::deep_copy(counts_h_, counts_);
 }
 
 }  // namespace segforce

@@ -4,7 +4,8 @@ namespace segforce {
 
 void accumulate_profiles(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                          const ForceParams& params, const Kokkos::View<ProfileSpec*, MemSpace>& spec,
-                         const ProfileView& acc, const ReductionPlan& plan, const IndexView& index_of_gid) {
+                         const ProfileView& acc, ProfileView& scratch, const ReductionPlan& plan,
+                         const IndexView& index_of_gid) {
   auto x = state.x;
   auto v = state.v;
   auto w = state.w;
@@ -24,11 +25,17 @@ void accumulate_profiles(const ParticleState& state, const NeighborList& list, c
   auto chunk_begin = plan.chunk_gid_begin;
   auto chunk_end = plan.chunk_gid_end;
   auto system_chunk_begin = plan.system_chunk_begin;
-  // One slab row per chunk, summed serially: no atomics, so every bit is reproducible.
-  ProfileView part("segforce::accumulate_profiles::part", plan.nchunks, nslab, profile::NCOL);
+  // One slab row per chunk, summed serially: no atomics, so every bit is reproducible. Each
+  // chunk clears its own row first (the scratch is reused from the last call).
+  if (scratch.extent(0) != static_cast<std::size_t>(plan.nchunks) || scratch.extent(1) != static_cast<std::size_t>(nslab))
+    scratch = ProfileView(Kokkos::ViewAllocateWithoutInitializing("segforce::accumulate_profiles::part"), plan.nchunks,
+                          nslab, profile::NCOL);
+  auto part = scratch;
   using namespace profile;
   Kokkos::parallel_for(
       "segforce::accumulate_profiles", Kokkos::RangePolicy<ExecSpace>(0, plan.nchunks), KOKKOS_LAMBDA(index_t c) {
+        for (int k = 0; k < nslab; ++k)
+          for (int col = 0; col < NCOL; ++col) part(c, k, col) = 0;
         for (gid_t gi = chunk_begin(c); gi < chunk_end(c); ++gi) {
           const index_t i = map(gi);
           if (mobility(i) != MOBILE) continue;

@@ -35,10 +35,14 @@ using ProfileView = Kokkos::View<double***, MemSpace>;  // (system, slab, column
 using ProfileHostView = decltype(Kokkos::create_mirror_view(ProfileView()));
 
 // Adds this instant's slab sums of mobile particles into `acc` (S x nslab x NCOL). `plan` covers
-// every particle of each system (the engine's), `index_of_gid` maps gids to indices.
+// every particle of each system (the engine's), `index_of_gid` maps gids to indices. `scratch`
+// holds a slab row per chunk of the plan (nchunks x nslab x NCOL): the caller keeps it between
+// calls, so that a sample allocates nothing (a GPU allocation is ~100 us and this one grows with
+// the batch); it is (re)sized here when it does not fit.
 void accumulate_profiles(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                          const ForceParams& params, const Kokkos::View<ProfileSpec*, MemSpace>& spec,
-                         const ProfileView& acc, const ReductionPlan& plan, const IndexView& index_of_gid);
+                         const ProfileView& acc, ProfileView& scratch, const ReductionPlan& plan,
+                         const IndexView& index_of_gid);
 
 // Volume of a sphere (centre zc, radius r) between the planes z = a and z = b.
 KOKKOS_INLINE_FUNCTION double sphere_slab_volume(double zc, double r, double a, double b) {

@@ -224,6 +224,14 @@ struct Measurement {
   const ServoWallTerm* servo = nullptr;  // the member's lid
   bool active = true;
 
+  // Whether the member takes a sample after `step` (its height; every 10th also its shell counts
+  // and the bed's lag); steps count from the start of phase B.
+  bool samples_after(long step) const {
+    const long local = step - settle_steps;  // steps since the settle-in ended
+    return active && local >= 0 && (local + 1) % sample_every == 0;
+  }
+  bool next_sample_has_shells() const { return (series.z.size() + 1) % 10 == 0; }
+
   // What changes while the member is measured (the rest follows from its case): for checkpoints.
   template <class A>
   void fields(A& a, const std::string& k) {
@@ -372,13 +380,14 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
   Kokkos::deep_copy(pspec, ph);
   ProfileView acc("segforce::intruder::acc", S, nslab, profile::NCOL);
   auto acc_h = Kokkos::create_mirror_view(acc);
+  ProfileView acc_scratch;  // accumulate_profiles' per-chunk rows, kept between samples
   for (long step = a.step_count(); step < n_settle + n_shear; ++step) {
     if (step == n_settle) ctl = bed_controller(true, lid_state(false), lid_state(true));  // the shear starts
     ctl.update(a, dt);
     a.step();
     if (step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
       Kokkos::deep_copy(acc, 0.0);
-      a.accumulate_profiles(pspec, acc);
+      a.accumulate_profiles(pspec, acc, acc_scratch);
       Kokkos::deep_copy(acc_h, acc);
       for (index_t s = 0; s < S; ++s) {
         const ShearCase& sc = beds[s];
@@ -531,35 +540,50 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   Kokkos::deep_copy(pspec, ph);
   ProfileView acc("segforce::intruder::acc_b", nsys, nslab, profile::NCOL);
   auto acc_h = Kokkos::create_mirror_view(acc);
+  ProfileView acc_scratch;  // accumulate_profiles' per-chunk rows, kept between samples
   long max_steps = 0;
   for (const Measurement& mk : m) max_steps = std::max(max_steps, mk.active ? mk.settle_steps + mk.max_steps : 0);
   std::size_t active = 0;
   for (const Measurement& mk : m) active += mk.active ? 1 : 0;
+  // The intruders of all systems are read together (one kernel and one copy per sample step,
+  // kernels/intruder_stats.hpp), whichever members sample; the views live as long as the phase.
+  std::vector<ProbeTarget> targets(nsys);
+  for (std::size_t k = 0; k < S; ++k) {
+    if (!beds[k]->error.empty()) continue;
+    const Measurement& mk = m[k];
+    targets[system_of[k]] = ProbeTarget{mk.gid, mk.r_i, mk.c->shell * mk.c->shear.bed.d + mk.r_i};
+  }
+  IntruderProbes probes(targets);
   for (long step = b.step_count(); step < max_steps && active > 0; ++step) {
     ctl.update(b, s0.dt);
     b.step();
+    bool sample_now = false, shells_now = false;
+    for (const Measurement& mk : m) {
+      if (!mk.samples_after(step)) continue;
+      sample_now = true;
+      shells_now = shells_now || mk.next_sample_has_shells();
+    }
+    if (sample_now) probes.read(b.state(), b.index_of_gid(), b.geometries(), shells_now);
     bool profiles_now = false;  // profiles of this step computed (once for all members)
     for (std::size_t k = 0; k < S; ++k) {
       Measurement& mk = m[k];
-      const long local = step - mk.settle_steps;  // steps since the settle-in ended
-      if (!mk.active || local < 0 || (local + 1) % mk.sample_every != 0) continue;
-      Vec3 xi, vi;
-      particle_of_gid(b.state(), b.index_of_gid(), mk.gid, xi, vi);
+      if (!mk.samples_after(step)) continue;
+      const index_t sys = static_cast<index_t>(system_of[k]);
+      const Vec3 xi = probes.position(sys), vi = probes.velocity(sys);
       mk.series.time.push_back(b.time() - mk.t_start);
       mk.series.z.push_back(xi.z);
       mk.series.wall_height.push_back(mk.servo->height());
       if (mk.series.z.size() % 10 == 0) {
-        const index_t sys = static_cast<index_t>(system_of[k]);
         const ShearCase& sc = mk.c->shear;
         const double d = sc.bed.d;
-        const ShellCounts sh = shell_counts(b.state(), b.geometry(sys), mk.gid, xi, mk.r_i, mk.c->shell * d + mk.r_i);
+        const ShellCounts sh = probes.shell(sys);
         if (sh.neighbours > 0) mk.series.contact_ratio.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
         // x lag behind the stabilising target gammadot z: the intruder's, and the bed's (bulk
         // slabs, the intruder taken out). Their difference is the intruder's slip through the
         // bed, which the stabilising force sets (slip ~ tau_s times the x force mismatch).
         if (!profiles_now) {
           Kokkos::deep_copy(acc, 0.0);
-          b.accumulate_profiles(pspec, acc);
+          b.accumulate_profiles(pspec, acc, acc_scratch);
           Kokkos::deep_copy(acc_h, acc);
           profiles_now = true;
         }

@@ -288,6 +288,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   }
   ProfileView acc("segforce::shear::profile_acc", 1, nslab, profile::NCOL);
   auto acc_h = Kokkos::create_mirror_view(acc);
+  ProfileView acc_scratch;  // accumulate_profiles' per-chunk rows, kept between samples
 
   Progress progress(c.settle_time + c.shear_time, static_cast<long>(engine.state().size()), c.progress);
   const long n_total = n_settle + n_shear;
@@ -328,7 +329,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
     // Profiles over the second half of the shear phase (see steady_from below).
     if (shearing && step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
       Kokkos::deep_copy(acc, 0.0);
-      engine.accumulate_profiles(pspec, acc);
+      engine.accumulate_profiles(pspec, acc, acc_scratch);
       Kokkos::deep_copy(acc_h, acc);
       using namespace profile;
       const double vol = area * dz;
