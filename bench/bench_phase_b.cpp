@@ -34,6 +34,7 @@ struct PassResult {
   double wall_s = 0;
   long steps = 0;
   long particles = 0;
+  long rebuilds = 0;      // neighbour rebuilds in the step loop (any system's displacement triggers one for all)
   KokkosCounts per_loop;  // the step loop's counts (the first after_step to the last)
   KokkosCounts worst;     // the most of each in one step (a sample step with shell counts)
 };
@@ -48,7 +49,7 @@ PassResult phase_b(const IntruderCase& c, const ShearedBed& bed, std::size_t S, 
   std::unique_ptr<KokkosCounter> counter;
   if (counted) counter = std::make_unique<KokkosCounter>();
   PhaseHooks hooks;
-  long n_first = -1;
+  long n_first = -1, rebuilds_first = 0;
   hooks.after_step = [&](const Engine& e, long step, double, const PhaseHooks::Save&) {
     if (counter) {
       const KokkosCounts now = counter->counts();
@@ -60,8 +61,12 @@ PassResult phase_b(const IntruderCase& c, const ShearedBed& bed, std::size_t S, 
       (n_first < 0 ? first : last) = now;
       previous = now;
     }
-    if (n_first < 0) n_first = step;
+    if (n_first < 0) {
+      n_first = step;
+      rebuilds_first = e.rebuild_count();
+    }
     r.steps = step - n_first;
+    r.rebuilds = e.rebuild_count() - rebuilds_first;
     r.particles = e.state().size();
   };
   const auto t0 = std::chrono::steady_clock::now();
@@ -107,8 +112,8 @@ int main(int argc, char** argv) {
   std::printf("segforce_bench_phase_b: %s, concurrency %d, dt %.3g s, %.3g s measured\n",
               Kokkos::DefaultExecutionSpace::name(), Kokkos::DefaultExecutionSpace().concurrency(), c.shear.dt,
               measure);
-  std::printf("%4s %9s %6s %10s %14s %11s %11s %11s %17s\n", "S", "particles", "steps", "wall_s", "part-steps/s",
-              "launch/step", "alloc/step", "copy/step", "worst step l/a/c");
+  std::printf("%4s %9s %6s %10s %14s %11s %11s %11s %17s %9s\n", "S", "particles", "steps", "wall_s", "part-steps/s",
+              "launch/step", "alloc/step", "copy/step", "worst step l/a/c", "rebuilds");
   double rate0 = 0;
   for (std::size_t S : members) {
     const PassResult t = phase_b(c, bed[0], S, false);
@@ -116,10 +121,10 @@ int main(int argc, char** argv) {
     const double rate = t.wall_s > 0 ? double(t.particles) * t.steps / t.wall_s : 0;
     if (rate0 == 0) rate0 = rate;
     const double steps = n.steps > 0 ? double(n.steps) : 1;
-    std::printf("%4zu %9ld %6ld %10.3f %14.4g %11.3f %11.3f %11.3f %7ld/%3ld/%3ld   rate / first %.3f\n", S,
+    std::printf("%4zu %9ld %6ld %10.3f %14.4g %11.3f %11.3f %11.3f %7ld/%3ld/%3ld %9ld   rate / first %.3f\n", S,
                 t.particles, t.steps, t.wall_s, rate, n.per_loop.launches / steps, n.per_loop.allocations / steps,
                 n.per_loop.deep_copies / steps, n.worst.launches, n.worst.allocations, n.worst.deep_copies,
-                rate / rate0);
+                n.rebuilds, rate / rate0);
   }
   return 0;
 }

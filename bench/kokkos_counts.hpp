@@ -4,14 +4,17 @@
 // Tools callbacks (Kokkos >= 3.4). For the benches and tests that check how the work of a step
 // scales with the number of systems, on any backend: the counts are the same on a CPU.
 //
-// On a host backend a host mirror of a host View is the View itself, so the mirror allocations a
-// GPU makes (create_mirror_view of a device View) do not show here; deep copies do (Kokkos calls
-// the callback before it looks whether source and destination are the same memory).
+// On a host backend a host mirror of a host View is the View itself: the mirror allocations a GPU
+// makes (create_mirror_view of a device View) do not show here, nor the copies of
+// create_mirror_view_and_copy (which then returns the View without copying). Explicit deep_copy
+// calls do show (Kokkos calls the callback before it looks whether source and destination are the
+// same memory).
 //
 // The callbacks are process-wide: one KokkosCounter at a time (the constructor refuses a second).
 #include <Kokkos_Core.hpp>
 
 #include <cstdint>
+#include <cstring>
 #include <stdexcept>
 
 namespace segforce {
@@ -56,7 +59,12 @@ class KokkosCounter {
     T::set_begin_deep_copy_callback(on ? on_deep_copy : nullptr);
     installed() = on;
   }
-  static void on_launch(const char*, std::uint32_t, std::uint64_t*) { ++live().launches; }
+  // A host-to-host deep copy of more than 80 KB with more than one thread is a parallel_for of
+  // Kokkos's own (Kokkos_HostSpace_deepcopy.cpp): the copy it belongs to is counted already, and
+  // counting it as a launch too would make the launches of a host backend grow with the size.
+  static void on_launch(const char* name, std::uint32_t, std::uint64_t*) {
+    if (std::strncmp(name, "Kokkos::Impl::host_space_deepcopy", 33) != 0) ++live().launches;
+  }
   static void on_allocate(Kokkos::Tools::SpaceHandle, const char*, const void*, std::uint64_t) {
     ++live().allocations;
   }
