@@ -16,6 +16,15 @@ double rayleigh_time(double radius, double density, const Material& m) {
   return M_PI * radius * std::sqrt(density / shear_modulus) / (0.1631 * m.poisson_ratio + 0.8766);
 }
 
+double read_wall_hole(CaseReader& r, double polydispersity) {
+  // Below 0.9 of the smallest bed radius, a bed sphere must overlap a wall sphere by at least
+  // 10 % of its radius, twice the engine's stop limit, to pass through the wall. The default
+  // 0.35 d (at 10 % polydispersity: 0.78 of the smallest radius, 22 % overlap to pass) leaves
+  // few holes to plug (about 1 % of a wall's spheres are small plugs).
+  const double hi = 0.9 * 0.5 * (1 - polydispersity);
+  return r.number("bed", "wall_hole", std::min(0.35, hi), "d", Range::closed(0.1, hi));
+}
+
 SettleCase read_settle_case(CaseReader& r) {
   SettleCase c;
   c.name = r.string("run", "name", "settle");
@@ -27,6 +36,7 @@ SettleCase read_settle_case(CaseReader& r) {
   c.bed.d = r.number("bed", "d", 0.005, "m", Range::open_closed(0, 10));
   c.bed.polydispersity = r.number("bed", "polydispersity", 0.1, "", {0, 0.5, false, true});
   c.bed.density = r.number("bed", "density", 2500, "kg/m^3", Range::open_closed(0, 1e5));
+  c.bed.wall_hole = read_wall_hole(r, c.bed.polydispersity);
   c.length_d = r.number("bed", "length", 10, "d", Range::closed(3.5, 1000));
   c.width_d = r.number("bed", "width", 10, "d", Range::closed(3.5, 1000));
   c.height_d = r.number("bed", "height", 10, "d", Range::closed(1, 1000));

@@ -34,6 +34,9 @@ double rayleigh_time(double radius, double density, const Material& m);
 
 SettleCase read_settle_case(CaseReader& r);
 
+// bed.wall_hole of a settling or shear case, d: the widest hole rough_layer leaves in a wall.
+double read_wall_hole(CaseReader& r, double polydispersity);
+
 struct SettleResult {
   double time = 0;           // s simulated
   double wall_s = 0;         // s wall clock
