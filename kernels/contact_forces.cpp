@@ -4,12 +4,14 @@ namespace segforce {
 
 namespace {
 
-// The body forces of a mobile particle: gravity, the stabilising force, the vertical tether.
+// The body forces of a mobile particle: gravity, the stabilising force, the loading drag, the
+// vertical tether.
 KOKKOS_INLINE_FUNCTION void add_body_forces(Vec3& force, const SystemControl& c, double m, const Vec3& x,
                                             const Vec3& v, std::uint8_t flags) {
   force += m * Vec3(c.gravity[0], c.gravity[1], c.gravity[2]);
   if (c.stab_inv_tau > 0 && !(flags & FLAG_NO_STABILISE))
     force.x += m * c.stab_inv_tau * (c.stab_gammadot * (x.z - c.stab_z_ref) - v.x);
+  if (c.drag_inv_tau > 0) force -= (m * c.drag_inv_tau) * v;
   if (flags & FLAG_TETHERED) force.z += -c.tether_k * (x.z - c.tether_z0);
 }
 

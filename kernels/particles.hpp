@@ -56,6 +56,8 @@ struct SystemControl {
   double stab_inv_tau = 0;  // 1/s
   double stab_gammadot = 0;  // 1/s
   double stab_z_ref = 0;     // m
+  // Drag F = -(m / tau) v on mobile particles (the gentle loading of a pour); off when 0.
+  double drag_inv_tau = 0;  // 1/s
   // Vertical tether on FLAG_TETHERED particles: F_z = -k (z - z0).
   double tether_k = 0;   // N/m
   double tether_z0 = 0;  // m

@@ -25,11 +25,12 @@ namespace fs = std::filesystem;
 std::string bed_key(const ShearCase& s) {
   char buf[1024];
   std::snprintf(buf, sizeof buf,
-                "%a %a %a %a %a %a|%a %a %a|%ld %ld|%a %a %a %a|%a %a %a %a %d|%a %a %a|%a %a %a %a|%a",
-                s.settle_time, s.shear_time, s.profile_interval, s.bed.d, s.bed.polydispersity, s.bed.density,
+                "%a %a %a %a %a %a %a %a|%a %a %a|%ld %ld|%a %a %a %a|%a %a %a %a %a %d|%a %a %a|%a %a %a %a|%a",
+                s.settle_time, s.pour_speed, s.shear_time, s.profile_interval, s.bed.d, s.bed.polydispersity,
+                s.bed.density, s.bed.wall_hole,
                 s.length_d, s.width_d, s.height_d, s.seed, s.particles, s.material.youngs_modulus,
                 s.material.poisson_ratio, s.material.restitution, s.material.friction, s.g, s.pressure, s.gammadot,
-                s.tau_s, s.stabilise ? 1 : 0, s.wall_mass_factor, s.wall_damping_time, s.wall_max_speed,
+                s.tau_s, s.ramp_time, s.stabilise ? 1 : 0, s.wall_mass_factor, s.wall_damping_time, s.wall_max_speed,
                 s.dt_fraction, s.skin_d, s.slab_d, s.bulk_margin_d, s.dt);
   return buf;
 }

@@ -53,7 +53,7 @@ void ServoWallTerm::update(index_t s, const ControlInputs& in, SystemControl& c)
   // Semi-implicit in the damping: stable for any damping_time.
   vz_ = (vz_ + in.dt * (f_ - load) / p_.mass) / (1.0 + in.dt * damping / p_.mass);
   if (p_.max_speed > 0) vz_ = vz_ > p_.max_speed ? p_.max_speed : (vz_ < -p_.max_speed ? -p_.max_speed : vz_);
-  c.rigid_velocity[0] = p_.gammadot * (z_ - p_.z_bottom);
+  c.rigid_velocity[0] = p_.ramp.factor(in.time) * p_.gammadot * (z_ - p_.z_bottom);
   c.rigid_velocity[1] = 0;
   c.rigid_velocity[2] = vz_;
   z_ += in.dt * vz_;

@@ -61,22 +61,47 @@ class GravityTerm : public ControlTerm {
   double g_;
 };
 
-// F_x = (m / tau_s) (gammadot (z - z_bottom) - u_x) on every mobile particle.
+// The start of a shear: the rate grows linearly from 0 at time `start` to its full value at
+// start + duration (s), so that neither the lid nor the stabilising force jumps to full speed in
+// one step. duration 0: full rate at once.
+struct ShearRamp {
+  double start = 0, duration = 0;
+  double factor(double t) const {
+    if (duration <= 0 || t >= start + duration) return 1.0;
+    return t <= start ? 0.0 : (t - start) / duration;
+  }
+};
+
+// F_x = (m / tau_s) (gammadot (z - z_bottom) - u_x) on every mobile particle, gammadot ramped.
 class StabilisingTerm : public ControlTerm {
  public:
-  StabilisingTerm(double gammadot, double tau_s, double z_bottom) : gd_(gammadot), tau_(tau_s), z0_(z_bottom) {}
+  StabilisingTerm(double gammadot, double tau_s, double z_bottom, ShearRamp ramp = {})
+      : gd_(gammadot), tau_(tau_s), z0_(z_bottom), ramp_(ramp) {}
   std::string name() const override { return "stabilising_force"; }
-  void update(index_t, const ControlInputs&, SystemControl& c) override {
-    c.stab_gammadot = gd_;
+  void update(index_t, const ControlInputs& in, SystemControl& c) override {
+    c.stab_gammadot = gd_ * ramp_.factor(in.time);
     c.stab_inv_tau = 1.0 / tau_;
     c.stab_z_ref = z0_;
   }
 
  private:
   double gd_, tau_, z0_;
+  ShearRamp ramp_;
 };
 
-// The top wall: moves rigidly at u_w = gammadot H in x (H its height above the bottom wall) and
+// F = -(m / tau) v on every mobile particle (tau = 0: off): while a pour is loaded, it caps the
+// fall speed at g tau, so that the spheres land on the floor and on each other gently.
+class DragTerm : public ControlTerm {
+ public:
+  explicit DragTerm(double tau) : tau_(tau) {}
+  std::string name() const override { return "drag"; }
+  void update(index_t, const ControlInputs&, SystemControl& c) override { c.drag_inv_tau = tau_ > 0 ? 1.0 / tau_ : 0.0; }
+
+ private:
+  double tau_;
+};
+
+// The top wall: moves rigidly at u_w = gammadot H in x (ramped in by Params::ramp) (H its height above the bottom wall) and
 // in z as a lid of mass M under the bed force and the load P0 A, with viscous damping c_w:
 //   M dv/dt = F_bed - P0 A - c_w v,
 // so that in steady state the time-averaged bed force equals P0 A exactly. The lid's own mass
@@ -92,6 +117,7 @@ class ServoWallTerm : public ControlTerm {
     double damping_time = 0; // s, c_w = M / damping_time (0: none)
     double max_speed = 0;    // m/s, cap on the lid's vertical speed (0: none); keeps the first
                              // impact on a loose pour gentle at high P0
+    ShearRamp ramp;          // how u_w reaches gammadot H
   };
   ServoWallTerm(const Params& p, double z_wall, double vz = 0) : p_(p), z_(z_wall), vz_(vz) {}
   std::string name() const override { return "servo_wall"; }

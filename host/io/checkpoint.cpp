@@ -16,8 +16,8 @@ constexpr const char* kFormat = "segforce-checkpoint";
 // SystemControl must be added here (the static_assert says so).
 constexpr const char* kControlColumns =
     "gravity_x gravity_y gravity_z rigid_velocity_x rigid_velocity_y rigid_velocity_z stab_inv_tau stab_gammadot "
-    "stab_z_ref tether_k tether_z0";
-constexpr std::size_t kControlValues = 11;
+    "stab_z_ref tether_k tether_z0 drag_inv_tau";
+constexpr std::size_t kControlValues = 12;
 static_assert(sizeof(SystemControl) == kControlValues * sizeof(double),
               "SystemControl changed: update the checkpoint's control columns");
 
@@ -31,6 +31,7 @@ void control_to_row(const SystemControl& c, double* r) {
   r[8] = c.stab_z_ref;
   r[9] = c.tether_k;
   r[10] = c.tether_z0;
+  r[11] = c.drag_inv_tau;
 }
 SystemControl control_of_row(const double* r) {
   SystemControl c;
@@ -43,6 +44,7 @@ SystemControl control_of_row(const double* r) {
   c.stab_z_ref = r[8];
   c.tether_k = r[9];
   c.tether_z0 = r[10];
+  c.drag_inv_tau = r[11];
   return c;
 }
 

@@ -111,12 +111,6 @@ EngineConfig engine_config(const ShearCase& sc) {
   return cfg;
 }
 
-void add_bed_terms(Controller& ctl, index_t s, const ShearCase& sc, std::unique_ptr<ServoWallTerm> servo) {
-  ctl.add(s, std::make_unique<GravityTerm>(sc.g));
-  ctl.add(s, std::move(servo));
-  if (sc.stabilise) ctl.add(s, std::make_unique<StabilisingTerm>(sc.gammadot, sc.tau_s, 0.0));
-}
-
 bool same_material(const Material& a, const Material& b) {
   return a.youngs_modulus == b.youngs_modulus && a.poisson_ratio == b.poisson_ratio &&
          a.restitution == b.restitution && a.friction == b.friction;
@@ -311,6 +305,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
   std::vector<SystemSpec> specs;
   for (index_t s = 0; s < S; ++s) {
     out[s].cell = bed_cell(beds[s]);
+    if (s == 0) std::fputs(short_loading_warning(beds[s], out[s].cell).c_str(), stderr);  // the beds share settle_time
     specs.push_back(out[s].cell.spec);
     // A restart continues with the checkpoint's particles (the pour is then only the box).
     if (restart) specs.back().particles = particles_of(restart->engine, s);
@@ -324,14 +319,11 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
   const auto bed_controller = [&](bool shearing, const std::vector<double>& z, const std::vector<double>& vz) {
     Controller ctl;
     for (index_t s = 0; s < S; ++s) {
-      auto term = std::make_unique<ServoWallTerm>(servo_params(beds[s], out[s].cell.wall_mass, shearing), z[s], vz[s]);
+      const ShearRamp ramp = shearing ? shear_ramp(beds[s]) : ShearRamp{};
+      auto term =
+          std::make_unique<ServoWallTerm>(servo_params(beds[s], out[s].cell.wall_mass, shearing, ramp), z[s], vz[s]);
       servo[s] = term.get();
-      if (shearing) {
-        add_bed_terms(ctl, s, beds[s], std::move(term));
-      } else {
-        ctl.add(s, std::make_unique<GravityTerm>(beds[s].g));
-        ctl.add(s, std::move(term));
-      }
+      add_cell_terms(ctl, s, beds[s], shearing, std::move(term), ramp);
     }
     return ctl;
   };
@@ -472,7 +464,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     auto servo = std::make_unique<ServoWallTerm>(servo_params(sc, beds[k]->cell.wall_mass, true), beds[k]->z_wall,
                                                  beds[k]->vz_wall);
     mk.servo = servo.get();
-    add_bed_terms(ctl, s, sc, std::move(servo));
+    add_cell_terms(ctl, s, sc, true, std::move(servo));  // the bed is sheared already: no ramp
     if (c.tethered) ctl.add(s, std::make_unique<TetherTerm>(mk.k_sp, mk.res.z0));
     mk.sample_every = std::max(1L, std::lround(c.sample_interval / sc.dt));
     mk.max_steps = std::lround(c.measure_time / sc.dt);

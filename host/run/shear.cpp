@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <optional>
 
 namespace segforce {
@@ -21,12 +22,14 @@ ShearCase read_shear_case(CaseReader& r) {
   c.output = r.string("run", "output", "out/" + c.name + ".h5");
   c.settle_time = r.number("run", "settle_time", 0.5, "s", Range::open_closed(0, 1e5));
   c.shear_time = r.number("run", "shear_time", 2.0, "s", Range::open_closed(0, 1e6));
+  c.pour_speed = r.number("run", "pour_speed", 0.5, "m/s", Range::nonnegative());
   c.sample_interval = r.number("run", "sample_interval", 0.01, "s", Range::open_closed(0, 1e5));
   c.profile_interval = r.number("run", "profile_interval", 0.01, "s", Range::open_closed(0, 1e5));
   c.progress = r.boolean("run", "progress", true);
   c.bed.d = r.number("bed", "d", 0.005, "m", Range::open_closed(0, 10));
   c.bed.polydispersity = r.number("bed", "polydispersity", 0.1, "", {0, 0.5, false, true});
   c.bed.density = r.number("bed", "density", 2500, "kg/m^3", Range::open_closed(0, 1e5));
+  c.bed.wall_hole = read_wall_hole(r, c.bed.polydispersity);
   c.length_d = r.number("bed", "length", 30, "d", Range::closed(3.5, 1000));
   c.width_d = r.number("bed", "width", 10, "d", Range::closed(3.5, 1000));
   c.height_d = r.number("bed", "height", 30, "d", Range::closed(4, 1000));
@@ -40,6 +43,9 @@ ShearCase read_shear_case(CaseReader& r) {
   c.pressure = r.number("shear", "pressure", 600, "Pa", Range::open_closed(0, 1e7));
   c.gammadot = r.number("shear", "gammadot", 10, "1/s", Range::closed(0, 1e4));
   c.tau_s = r.number("shear", "tau_s", 0.02, "s", Range::open_closed(0, 1e3));
+  // The ramp ends by the middle of the shear phase, where the averaging starts.
+  const double half_shear = 0.5 * c.shear_time;
+  c.ramp_time = r.number("shear", "ramp_time", std::min(0.1, half_shear), "s", Range::closed(0, half_shear));
   c.stabilise = r.boolean("shear", "stabilise", true);
   c.wall_mass_factor = r.number("shear", "wall_mass", 1.0, "wall sphere masses", Range::open_closed(0, 1e6));
   c.wall_damping_time = r.number("shear", "wall_damping_time", 0.005, "s", Range::nonnegative());
@@ -148,7 +154,35 @@ ShearCell build_shear_cell(const ShearCase& c, std::mt19937_64& rng) {
   return cell;
 }
 
-ServoWallTerm::Params servo_params(const ShearCase& c, double wall_mass, bool shearing) {
+double lid_landing_time(const ShearCase& c, const ShearCell& cell) {
+  const double mass = c.wall_mass_factor * cell.wall_mass;
+  double speed = c.wall_damping_time > 0 && mass > 0
+                     ? c.pressure * c.bed.length * c.bed.width * c.wall_damping_time / mass
+                     : std::numeric_limits<double>::infinity();
+  if (c.wall_max_speed > 0) speed = std::min(speed, c.wall_max_speed);
+  return std::max(0.0, cell.z_wall - c.height_d * c.bed.d) / speed;
+}
+
+std::string short_loading_warning(const ShearCase& c, const ShearCell& cell) {
+  const double t = lid_landing_time(c, cell);
+  if (c.settle_time >= t) return {};
+  char buf[512];
+  std::snprintf(buf, sizeof buf,
+                "warning: the lid reaches the bed only at about t = %.2f s (it starts %.1f d above its loaded height), "
+                "after run.settle_time = %.2f s: the shear starts with the lid in the air, and it lands while moving "
+                "at u_w; make run.settle_time longer\n",
+                t, (cell.z_wall - c.height_d * c.bed.d) / c.bed.d, c.settle_time);
+  return buf;
+}
+
+ShearRamp shear_ramp(const ShearCase& c) {
+  ShearRamp r;
+  r.start = static_cast<double>(std::lround(c.settle_time / c.dt)) * c.dt;  // the engine's time at the first shear step
+  r.duration = c.ramp_time;
+  return r;
+}
+
+ServoWallTerm::Params servo_params(const ShearCase& c, double wall_mass, bool shearing, ShearRamp ramp) {
   ServoWallTerm::Params sp;
   sp.pressure = c.pressure;
   sp.area = c.bed.length * c.bed.width;
@@ -156,17 +190,27 @@ ServoWallTerm::Params servo_params(const ShearCase& c, double wall_mass, bool sh
   sp.mass = c.wall_mass_factor * wall_mass;
   sp.damping_time = c.wall_damping_time;
   sp.max_speed = c.wall_max_speed;
+  sp.ramp = ramp;
   return sp;
+}
+
+void add_cell_terms(Controller& ctl, index_t s, const ShearCase& c, bool shearing, std::unique_ptr<ServoWallTerm> lid,
+                    ShearRamp ramp) {
+  ctl.add(s, std::make_unique<GravityTerm>(c.g));
+  ctl.add(s, std::move(lid));
+  // The drag is set either way: a term writes its control until replaced, so the shear's turns it off.
+  const bool drag = !shearing && c.pour_speed > 0 && c.g > 0;
+  ctl.add(s, std::make_unique<DragTerm>(drag ? c.pour_speed / c.g : 0.0));
+  if (shearing && c.stabilise) ctl.add(s, std::make_unique<StabilisingTerm>(c.gammadot, c.tau_s, 0.0, ramp));
 }
 
 Controller shear_controller(const ShearCase& c, double wall_mass, bool shearing, double z_wall, double vz,
                             ServoWallTerm*& servo) {
   Controller ctl;
-  ctl.add(0, std::make_unique<GravityTerm>(c.g));
-  auto lid = std::make_unique<ServoWallTerm>(servo_params(c, wall_mass, shearing), z_wall, vz);
+  const ShearRamp ramp = shearing ? shear_ramp(c) : ShearRamp{};
+  auto lid = std::make_unique<ServoWallTerm>(servo_params(c, wall_mass, shearing, ramp), z_wall, vz);
   servo = lid.get();
-  ctl.add(0, std::move(lid));
-  if (shearing && c.stabilise) ctl.add(0, std::make_unique<StabilisingTerm>(c.gammadot, c.tau_s, 0.0));
+  add_cell_terms(ctl, 0, c, shearing, std::move(lid), ramp);
   return ctl;
 }
 
@@ -236,6 +280,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   const double H0 = c.height_d * d;
   const double area = c.bed.length * c.bed.width;
   ShearCell cell = build_shear_cell(c, rng);
+  std::fputs(short_loading_warning(c, cell).c_str(), stderr);
   const ServoWallTerm::Params sp = servo_params(c, cell.wall_mass, false);
 
   RunFiles files("shear", c.output, c.files, resolved, c.dt);

@@ -7,6 +7,7 @@
 #include "host/control/controller.hpp"
 #include "host/run/run_files.hpp"
 
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -15,6 +16,7 @@ namespace segforce {
 struct ShearCase {
   std::string name, output;
   double settle_time = 0.5;       // s, loading under P0 before the shear starts
+  double pour_speed = 0.5;        // m/s, fall speed of the pour while loading (drag m g / pour_speed; 0: none)
   double shear_time = 2.0;        // s
   double sample_interval = 0.01;  // s, time series
   double profile_interval = 0.01; // s, profile samples
@@ -27,6 +29,7 @@ struct ShearCase {
   double pressure = 600;     // P0, Pa
   double gammadot = 10;      // 1/s
   double tau_s = 0.02;       // s, stabilising-force time constant
+  double ramp_time = 0.1;    // s, u_w and the stabilising rate grow linearly to full over this
   bool stabilise = true;
   double wall_mass_factor = 1;     // lid mass in units of the mass of its spheres
   double wall_damping_time = 0.005;  // s
@@ -52,11 +55,28 @@ struct ShearCell {
 };
 ShearCell build_shear_cell(const ShearCase& c, std::mt19937_64& rng);
 
-// Servo parameters of a case (gammadot = 0 while loading).
-ServoWallTerm::Params servo_params(const ShearCase& c, double wall_mass, bool shearing);
+// About when the loading's lid reaches the bed, s: it starts above the pour, (z_wall - H) above
+// its loaded height, and comes down at the servo's free speed P0 L W tau_w / M, at most
+// wall_max_speed. A loading (run.settle_time) shorter than this starts the shear with the lid in
+// the air, which then lands on the bed while moving at u_w.
+double lid_landing_time(const ShearCase& c, const ShearCell& cell);
 
-// The controller of one phase of the cell: gravity and the servo lid (at height z_wall, vertical
-// velocity vz), and while shearing the stabilising force. `servo` is set to the lid's term.
+// The warning for a loading too short for its lid (lid_landing_time), or empty.
+std::string short_loading_warning(const ShearCase& c, const ShearCell& cell);
+
+// The start of the shear of a case: from the end of the loading, over shear.ramp_time.
+ShearRamp shear_ramp(const ShearCase& c);
+
+// Servo parameters of a case (gammadot = 0 while loading; u_w ramped in by `ramp`).
+ServoWallTerm::Params servo_params(const ShearCase& c, double wall_mass, bool shearing, ShearRamp ramp = {});
+
+// The terms of cell s in one phase: gravity and the servo lid `lid`; while loading, the pour's
+// drag (run.pour_speed); while shearing, the stabilising force, ramped in like the lid by `ramp`.
+void add_cell_terms(Controller& ctl, index_t s, const ShearCase& c, bool shearing, std::unique_ptr<ServoWallTerm> lid,
+                    ShearRamp ramp = {});
+
+// The controller of one phase of the cell (add_cell_terms, the shear ramped in from the end of the
+// loading), the lid at height z_wall with vertical velocity vz. `servo` is set to the lid's term.
 Controller shear_controller(const ShearCase& c, double wall_mass, bool shearing, double z_wall, double vz,
                             ServoWallTerm*& servo);
 
