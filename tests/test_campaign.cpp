@@ -60,10 +60,13 @@ std::string expect_case_error(const std::string& text, const std::string& name =
 const char* kTinyBase =
     "[run]\nsettle_time = 0.1\nshear_time = 0.1\n"
     "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\n"
-    "[intruder]\nmeasure_time = 0.3\nmin_time = 0.1\ntarget_rel_error = 0.9\n";
+    "[intruder]\nmeasure_time = 0.3\nmin_time = 0.1\ntarget_rel_error = 10\n";
 
 // Three members on one bed: two tethered (they stop at the first check, 0.25 s, on the loose
-// target) and one frictionless untethered intruder (runs to the 0.3 s limit).
+// target, an input that only has to let both stop: with the walls and loading of 2026-12 the
+// relative error of F of the R_rho = 2 member was still above 1.5 there, 0.95 at 0.3 s) and one
+// frictionless untethered
+// intruder (runs to the 0.3 s limit).
 std::string tiny_campaign(const fs::path& dir) {
   return "[campaign]\nname = \"tiny\"\noutput = \"" + (dir / "table.h5").string() +
          "\"\n"
