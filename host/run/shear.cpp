@@ -1,6 +1,7 @@
 #include "host/run/shear.hpp"
 
 #include "host/control/controller.hpp"
+#include "host/io/format.hpp"
 #include "host/io/h5.hpp"
 #include "host/io/series.hpp"
 #include "host/run/progress.hpp"
@@ -166,13 +167,11 @@ double lid_landing_time(const ShearCase& c, const ShearCell& cell) {
 std::string short_loading_warning(const ShearCase& c, const ShearCell& cell) {
   const double t = lid_landing_time(c, cell);
   if (c.settle_time >= t) return {};
-  char buf[512];
-  std::snprintf(buf, sizeof buf,
-                "warning: the lid reaches the bed only at about t = %.2f s (it starts %.1f d above its loaded height), "
-                "after run.settle_time = %.2f s: the shear starts with the lid in the air, and it lands while moving "
-                "at u_w; make run.settle_time longer\n",
-                t, (cell.z_wall - c.height_d * c.bed.d) / c.bed.d, c.settle_time);
-  return buf;
+  return format(
+      "warning: the lid reaches the bed only at about t = %.2f s (it starts %.1f d above its loaded height), "
+      "after run.settle_time = %.2f s: the shear starts with the lid in the air, and it lands while moving "
+      "at u_w; make run.settle_time longer\n",
+      t, (cell.z_wall - c.height_d * c.bed.d) / c.bed.d, c.settle_time);
 }
 
 ShearRamp shear_ramp(const ShearCase& c) {
