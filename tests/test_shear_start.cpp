@@ -118,3 +118,27 @@ TEST(ShearRamp, BadRampTimeNamesTheField) {
 }
 
 }  // namespace
+
+namespace {
+
+// The lid starts above the loose pour and comes down at most at shear.wall_max_speed, so it
+// reaches its loaded height no sooner than (start height - loaded height) / wall_max_speed
+// (reference: that kinematic bound, computed here from the built cell). A loading shorter than
+// that is warned about, one that outlasts it is not.
+TEST(ShearLoading, WarnsWhenTheLoadingEndsBeforeTheLidCanLand) {
+  const std::string box = "[bed]\nlength = 6\nwidth = 6\nheight = 30\n";
+  const ShearCase short_load = shear_case("[run]\nsettle_time = 0.2\nshear_time = 0.2\n" + box);
+  std::mt19937_64 rng(1);
+  const segforce::ShearCell cell = segforce::build_shear_cell(short_load, rng);
+  const double drop = cell.z_wall - short_load.height_d * short_load.bed.d;
+  ASSERT_GT(drop, 0);
+  const double t = segforce::lid_landing_time(short_load, cell);
+  EXPECT_GE(t, drop / short_load.wall_max_speed * (1 - 1e-12));
+  EXPECT_GT(t, 0.2) << "the 30 d cell's lid needs longer than 0.2 s";
+  const std::string w = segforce::short_loading_warning(short_load, cell);
+  EXPECT_NE(w.find("run.settle_time"), std::string::npos) << w;
+  const ShearCase long_load = shear_case("[run]\nsettle_time = " + std::to_string(t + 0.1) + "\nshear_time = 0.2\n" + box);
+  EXPECT_EQ(segforce::short_loading_warning(long_load, cell), "");
+}
+
+}  // namespace
