@@ -87,6 +87,15 @@ int main(int argc, char** argv) {
   app.add_option("--members", members, "batch sizes S to run, in order (the first is the reference)")->delimiter(',');
   app.add_option("--measure", measure, "s of measurement per run (the tiny member: ~380 spheres)");
   app.add_flag("--small", small, "ctest size: S = 1,4 and 0.02 s");
+  std::vector<double> cell = {6, 6, 8};
+  double skin = 0.1, size_ratio = 2, settle = 0.1, shear = 0.1;
+  app.add_option("--cell", cell, "bed length, width, height in d (the paper cell: 30,10,30)")
+      ->delimiter(',')
+      ->expected(3);
+  app.add_option("--skin", skin, "numerics.skin, d (the trajectory does not depend on it, the speed does)");
+  app.add_option("--R", size_ratio, "intruder size ratio");
+  app.add_option("--settle", settle, "phase A loading, s (a tall cell needs ~1 s for its lid to land)");
+  app.add_option("--shear", shear, "phase A shear, s");
   app.add_option("--threads", threads, "Kokkos host threads (default: OMP_NUM_THREADS)");
   CLI11_PARSE(app, argc, argv);
   if (small) {
@@ -95,11 +104,13 @@ int main(int argc, char** argv) {
   }
   Kokkos::ScopeGuard kokkos(kokkos_settings(threads));
 
-  // The smallest cell the box rule allows for R = 2 (6 x 6 d, 8 d high), as the campaign tests.
+  // By default the smallest cell the box rule allows for R = 2 (6 x 6 d, 8 d high), as the
+  // campaign tests.
   std::ostringstream text;
-  text << "[run]\nsettle_time = 0.1\nshear_time = 0.1\nprogress = false\n"
-       << "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\n"
-       << "[intruder]\nsettle_in_time = 0\nmeasure_time = " << measure
+  text << "[run]\nsettle_time = " << settle << "\nshear_time = " << shear << "\nprogress = false\n"
+       << "[bed]\nlength = " << cell[0] << "\nwidth = " << cell[1] << "\nheight = " << cell[2] << "\nseed = 1\n"
+       << "[numerics]\nskin = " << skin << "\n"
+       << "[intruder]\nsize_ratio = " << size_ratio << "\nsettle_in_time = 0\nmeasure_time = " << measure
        << "\nmin_time = 0\ntarget_rel_error = 0\n";
   CaseReader reader = CaseReader::from_string(text.str(), "bench_phase_b");
   const IntruderCase c = read_intruder_case(reader);
@@ -109,9 +120,10 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "phase A failed: %s\n", bed[0].error.c_str());
     return 1;
   }
-  std::printf("segforce_bench_phase_b: %s, concurrency %d, dt %.3g s, %.3g s measured\n",
+  std::printf("segforce_bench_phase_b: %s, concurrency %d, dt %.3g s, %.3g s measured, cell %g x %g x %g d, "
+              "skin %g d, R %g, %zu spheres per member\n",
               Kokkos::DefaultExecutionSpace::name(), Kokkos::DefaultExecutionSpace().concurrency(), c.shear.dt,
-              measure);
+              measure, cell[0], cell[1], cell[2], skin, size_ratio, bed[0].state.size() + 1);
   std::printf("%4s %9s %6s %10s %14s %11s %11s %11s %17s %9s\n", "S", "particles", "steps", "wall_s", "part-steps/s",
               "launch/step", "alloc/step", "copy/step", "worst step l/a/c", "rebuilds");
   double rate0 = 0;

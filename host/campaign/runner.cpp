@@ -284,7 +284,7 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         bp.push_back(&beds[bed_of[k]]);
         batch_particles += static_cast<long>(beds[bed_of[k]].state.size()) + 1;
       }
-      double longest = 0;
+      double longest = 0;  // s of phase B the batch stepped: settle-in and measurement
       const auto done = [&](std::size_t k, const IntruderResult& res, const IntruderSeries& series) {
         const std::size_t mi = ms[k];
         const CampaignMember& m = c.members[mi];
@@ -303,7 +303,7 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
             out.attr("/", "campaign_batch_particles", static_cast<double>(batch_particles));
           });
           ++run.ran;
-          longest = std::max(longest, res.measured_time);
+          longest = std::max(longest, res.settle_in_time + res.measured_time);
           if (res.mode == "tethered")
             std::fprintf(o.log, "  %s: F/(m_i g) = %.3f +- %.3f, F/(phi rho g V_i) = %.3f +- %.3f (%s, %.2f s)\n",
                          m.name.c_str(), res.f_over_mg, res.f_over_mg_err, res.f_over_buoyancy, res.f_over_buoyancy_err,

@@ -7,6 +7,7 @@
 #include "host/run/rheology.hpp"
 #include "host/run/settle.hpp"
 #include "host/run/intruder.hpp"
+#include "host/run/kernel_profile.hpp"
 #include "host/run/shear.hpp"
 #include "host/run/stop.hpp"
 #include "segforce/version.hpp"
@@ -16,6 +17,7 @@
 
 #include <cstdio>
 #include <fstream>
+#include <memory>
 #include <sstream>
 
 int main(int argc, char** argv) {
@@ -26,6 +28,9 @@ int main(int argc, char** argv) {
   app.add_option("--threads", threads, "CPU threads for the OpenMP backend (default: OMP_NUM_THREADS or all)");
   int device_id = -1;
   app.add_option("--device-id", device_id, "GPU to run on (Kokkos device id; one process per GPU)");
+  bool profile = false;
+  app.add_flag("--profile", profile,
+               "print where the wall time went, per kernel (fenced: slower; not with campaign --gpus)");
 
   auto* run = app.add_subcommand("run", "run a case file (TOML)");
   std::string case_path, output;
@@ -85,6 +90,14 @@ int main(int argc, char** argv) {
 
   Kokkos::ScopeGuard kokkos(segforce::kokkos_settings(threads, device_id));
   segforce::install_stop_handlers();
+  // Declared after the guard: reported and removed before Kokkos finalises, on every return.
+  struct ProfileReport {
+    std::unique_ptr<segforce::KernelProfile> p;
+    ~ProfileReport() {
+      if (p) std::printf("%s", p->report().c_str());
+    }
+  } profile_report;
+  if (profile) profile_report.p = std::make_unique<segforce::KernelProfile>();
   try {
     if (campaign.campaign_chosen()) {
       std::printf("segforce %s (%s), backend %s, %d threads\n", segforce::kVersion, segforce::kGitCommit,

@@ -1,5 +1,7 @@
 #include "host/run/intruder.hpp"
 
+#include "host/run/kernel_profile.hpp"
+
 #include "host/io/run_info.hpp"
 #include "host/run/stop.hpp"
 #include "kernels/intruder_stats.hpp"
@@ -303,6 +305,7 @@ bool can_share_engine(const ShearCase& a, const ShearCase& b) {
 
 std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress, const PhaseHooks& hooks) {
   if (beds.empty()) return {};
+  const ProfileRegion region("segforce::shear_beds (phase A)");
   const ShearCase& s0 = beds.front();
   for (const ShearCase& sc : beds)
     if (!can_share_engine(s0, sc))
@@ -411,6 +414,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
 std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCase*>& cases,
                                               const std::vector<const ShearedBed*>& beds, Progress& progress,
                                               const IntruderDone& done, const PhaseHooks& hooks) {
+  const ProfileRegion region("segforce::measure_intruders (phase B)");
   const std::size_t S = cases.size();
   const Checkpoint* restart = hooks.restart;
   const auto member_key = [](std::size_t k) { return "intruders." + std::to_string(k) + "."; };

@@ -1,0 +1,148 @@
+#include "host/run/kernel_profile.hpp"
+
+#include "host/io/format.hpp"
+
+#include <Kokkos_Core.hpp>
+
+#include <algorithm>
+#include <stdexcept>
+
+namespace segforce {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// The state the callbacks see (plain function pointers carry no object).
+struct Live {
+  std::map<std::string, ProfileEntry> kernels, regions;
+  ProfileEntry copies;
+  Clock::time_point start, kernel_t0, copy_t0;
+  std::string kernel_label;
+  std::vector<std::pair<std::string, Clock::time_point>> open_regions;
+  int in_copy = 0;    // Kokkos may run a deep copy as a kernel of its own: counted as the copy
+  bool in_kernel = false;
+};
+Live* g_live = nullptr;
+
+void begin_kernel(const char* name, const std::uint32_t, std::uint64_t*) {
+  if (!g_live || g_live->in_copy) return;
+  Kokkos::fence();
+  g_live->kernel_label = name;
+  g_live->in_kernel = true;
+  g_live->kernel_t0 = Clock::now();
+}
+void end_kernel(std::uint64_t) {
+  if (!g_live || g_live->in_copy || !g_live->in_kernel) return;
+  Kokkos::fence();
+  ProfileEntry& e = g_live->kernels[g_live->kernel_label];
+  e.seconds += since(g_live->kernel_t0);
+  ++e.count;
+  g_live->in_kernel = false;
+}
+void begin_copy(Kokkos::Tools::SpaceHandle, const char*, const void*, Kokkos::Tools::SpaceHandle, const char*,
+                const void*, std::uint64_t bytes) {
+  if (!g_live) return;
+  if (g_live->in_copy++ == 0) {
+    Kokkos::fence();
+    g_live->copies.bytes += double(bytes);
+    g_live->copy_t0 = Clock::now();
+  }
+}
+void end_copy() {
+  if (!g_live || g_live->in_copy == 0) return;
+  if (--g_live->in_copy == 0) {
+    Kokkos::fence();
+    g_live->copies.seconds += since(g_live->copy_t0);
+    ++g_live->copies.count;
+  }
+}
+void push_region(const char* name) {
+  if (!g_live) return;
+  Kokkos::fence();
+  g_live->open_regions.emplace_back(name, Clock::now());
+}
+void pop_region() {
+  if (!g_live || g_live->open_regions.empty()) return;
+  Kokkos::fence();
+  const auto [name, t0] = g_live->open_regions.back();
+  g_live->open_regions.pop_back();
+  ProfileEntry& e = g_live->regions[name];
+  e.seconds += since(t0);
+  ++e.count;
+}
+
+void install(bool on) {
+  namespace T = Kokkos::Tools::Experimental;
+  T::set_begin_parallel_for_callback(on ? begin_kernel : nullptr);
+  T::set_end_parallel_for_callback(on ? end_kernel : nullptr);
+  T::set_begin_parallel_reduce_callback(on ? begin_kernel : nullptr);
+  T::set_end_parallel_reduce_callback(on ? end_kernel : nullptr);
+  T::set_begin_parallel_scan_callback(on ? begin_kernel : nullptr);
+  T::set_end_parallel_scan_callback(on ? end_kernel : nullptr);
+  T::set_begin_deep_copy_callback(on ? begin_copy : nullptr);
+  T::set_end_deep_copy_callback(on ? end_copy : nullptr);
+  T::set_push_region_callback(on ? push_region : nullptr);
+  T::set_pop_region_callback(on ? pop_region : nullptr);
+}
+
+}  // namespace
+
+KernelProfile::KernelProfile() {
+  if (g_live) throw std::logic_error("KernelProfile: one profile at a time");
+  g_live = new Live;
+  g_live->start = Clock::now();
+  install(true);
+}
+
+KernelProfile::~KernelProfile() {
+  install(false);
+  delete g_live;
+  g_live = nullptr;
+}
+
+const std::map<std::string, ProfileEntry>& KernelProfile::kernels() const { return g_live->kernels; }
+const std::map<std::string, ProfileEntry>& KernelProfile::regions() const { return g_live->regions; }
+const ProfileEntry& KernelProfile::copies() const { return g_live->copies; }
+double KernelProfile::wall_seconds() const { return since(g_live->start); }
+
+std::string KernelProfile::report(std::size_t rows) const {
+  const double wall = wall_seconds();
+  std::vector<std::pair<std::string, ProfileEntry>> k(g_live->kernels.begin(), g_live->kernels.end());
+  std::sort(k.begin(), k.end(), [](const auto& a, const auto& b) { return a.second.seconds > b.second.seconds; });
+  double in_kernels = 0;
+  for (const auto& e : k) in_kernels += e.second.seconds;
+  auto pct = [wall](double s) { return wall > 0 ? 100 * s / wall : 0.0; };
+  std::string out = format("profile (fenced; %.3f s of wall time)\n", wall);
+  out += format("  %-48s %10s %11s %7s %11s\n", "kernel", "launches", "seconds", "% wall", "us/launch");
+  ProfileEntry rest;
+  for (std::size_t i = 0; i < k.size(); ++i) {
+    const ProfileEntry& e = k[i].second;
+    if (i < rows) {
+      out += format("  %-48s %10ld %11.4f %7.2f %11.2f\n", k[i].first.c_str(), e.count, e.seconds, pct(e.seconds),
+                    e.count ? 1e6 * e.seconds / e.count : 0.0);
+    } else {
+      rest.count += e.count;
+      rest.seconds += e.seconds;
+    }
+  }
+  if (rest.count)
+    out += format("  %-48s %10ld %11.4f %7.2f\n", format("(%zu more kernels)", k.size() - rows).c_str(), rest.count,
+                  rest.seconds, pct(rest.seconds));
+  const ProfileEntry& c = g_live->copies;
+  out += format("  %-48s %10ld %11.4f %7.2f %11.2f  (%.3g MB)\n", "deep copies", c.count, c.seconds, pct(c.seconds),
+                c.count ? 1e6 * c.seconds / c.count : 0.0, c.bytes / 1e6);
+  out += format("  %-48s %10s %11.4f %7.2f\n", "kernels, all", "", in_kernels, pct(in_kernels));
+  out += format("  %-48s %10s %11.4f %7.2f\n", "outside kernels and copies (host)", "", wall - in_kernels - c.seconds,
+                pct(wall - in_kernels - c.seconds));
+  for (const auto& [name, e] : g_live->regions)
+    out += format("  region %-41s %10ld %11.4f %7.2f %11.2f  (inclusive)\n", name.c_str(), e.count, e.seconds,
+                  pct(e.seconds), e.count ? 1e6 * e.seconds / e.count : 0.0);
+  return out;
+}
+
+ProfileRegion::ProfileRegion(const char* name) { Kokkos::Profiling::pushRegion(name); }
+ProfileRegion::~ProfileRegion() { Kokkos::Profiling::popRegion(); }
+
+}  // namespace segforce

@@ -1,0 +1,63 @@
+// `segforce --profile` (host/run/kernel_profile.hpp): the per-kernel table must count what the
+// engine really launched and must not claim more time than went by.
+//
+// References: the engine's own counters (one contact-force launch per step, Engine::rebuild_count
+// for the rebuild region), and the wall clock (the fenced kernel times are disjoint intervals of
+// it, so their sum cannot exceed it).
+#include "host/run/kernel_profile.hpp"
+#include "tests/test_support.hpp"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <stdexcept>
+
+namespace segforce {
+namespace {
+
+TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
+  EngineConfig cfg;
+  cfg.dt = 5e-6;  // the falling spheres (up to 0.5 m/s) cross half the skin in ~100 steps
+  const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
+  Engine e(cfg, mats, {test::random_pile(6, 5, 3, 1.15, 0.1, 3, 8)});
+  e.run(5);  // set-up launches outside the profile
+  const long rebuilds0 = e.rebuild_count();
+  const auto t0 = std::chrono::steady_clock::now();
+  double wall = 0;
+  {
+    KernelProfile profile;
+    EXPECT_THROW(KernelProfile second, std::logic_error);
+    const long steps = 400;
+    e.run(steps);
+    e.force_rebuild();
+    const auto& k = profile.kernels();
+    ASSERT_TRUE(k.count("segforce::compute_forces"));
+    EXPECT_EQ(k.at("segforce::compute_forces").count, steps);
+    const auto& regions = profile.regions();
+    ASSERT_TRUE(regions.count("segforce::Engine::rebuild"));
+    EXPECT_EQ(regions.at("segforce::Engine::rebuild").count, e.rebuild_count() - rebuilds0);
+    EXPECT_GE(e.rebuild_count() - rebuilds0, 1);
+    double sum = profile.copies().seconds;
+    for (const auto& [name, entry] : k) {
+      EXPECT_GT(entry.count, 0) << name;
+      EXPECT_GE(entry.seconds, 0) << name;
+      sum += entry.seconds;
+    }
+    wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_GT(sum, 0);
+    EXPECT_LE(sum, wall);
+    EXPECT_LE(profile.wall_seconds(), wall);
+    const std::string text = profile.report(3);
+    EXPECT_NE(text.find("segforce::compute_forces"), std::string::npos) << text;
+    EXPECT_NE(text.find("more kernels"), std::string::npos) << text;
+    EXPECT_NE(text.find("region segforce::Engine::rebuild"), std::string::npos) << text;
+  }
+  // Removed with the profile: a new one may be made, and it starts from nothing.
+  KernelProfile again;
+  EXPECT_TRUE(again.kernels().empty());
+  e.run(1);
+  EXPECT_EQ(again.kernels().at("segforce::compute_forces").count, 1);
+}
+
+}  // namespace
+}  // namespace segforce
