@@ -402,6 +402,58 @@ std::vector<ParticleSpec> particles_of(const EngineState& st, index_t s) {
   return out;
 }
 
+EngineState systems_of(const EngineState& st, const std::vector<index_t>& keep) {
+  index_t nsys = 0;
+  for (index_t s : st.system) nsys = std::max(nsys, s + 1);
+  nsys = std::max(nsys, static_cast<index_t>(st.controls.size()));
+  std::vector<index_t> new_system(static_cast<std::size_t>(nsys), -1);
+  for (std::size_t k = 0; k < keep.size(); ++k) {
+    if (keep[k] < 0 || keep[k] >= nsys || (k > 0 && keep[k] <= keep[k - 1]))
+      throw std::invalid_argument("systems_of: systems to keep must be ascending indices below " +
+                                  std::to_string(nsys));
+    new_system[static_cast<std::size_t>(keep[k])] = static_cast<index_t>(k);
+  }
+  EngineState out;
+  out.step = st.step;
+  out.rebuilds = st.rebuilds;
+  const std::size_t n = st.particles();
+  std::vector<gid_t> new_gid(n, -1);
+  gid_t next = 0;
+  // Gids are contiguous per system in system order (the engine numbers them so), so taking the
+  // kept ones in gid order keeps each system's particles in their order and the systems in theirs.
+  for (std::size_t g = 0; g < n; ++g) {
+    const index_t s = new_system[static_cast<std::size_t>(st.system[g])];
+    if (s < 0) continue;
+    new_gid[g] = next++;
+    for (int a = 0; a < 3; ++a) {
+      out.x.push_back(st.x[3 * g + a]);
+      out.v.push_back(st.v[3 * g + a]);
+      out.w.push_back(st.w[3 * g + a]);
+      out.f.push_back(st.f[3 * g + a]);
+      out.t.push_back(st.t[3 * g + a]);
+      out.x_build.push_back(st.x_build[3 * g + a]);
+    }
+    out.radius.push_back(st.radius[g]);
+    out.mass.push_back(st.mass[g]);
+    out.inertia.push_back(st.inertia[g]);
+    out.material.push_back(st.material[g]);
+    out.mobility.push_back(st.mobility[g]);
+    out.flags.push_back(st.flags[g]);
+    out.system.push_back(s);
+  }
+  // Pairs never cross systems; ascending (i, j) stays ascending under a monotone renumbering.
+  for (std::size_t p = 0; p < st.spring_pairs.size() / 2; ++p) {
+    const gid_t i = new_gid[static_cast<std::size_t>(st.spring_pairs[2 * p])];
+    const gid_t j = new_gid[static_cast<std::size_t>(st.spring_pairs[2 * p + 1])];
+    if (i < 0 || j < 0) continue;
+    out.spring_pairs.push_back(i);
+    out.spring_pairs.push_back(j);
+    for (int a = 0; a < 3; ++a) out.springs.push_back(st.springs[3 * p + a]);
+  }
+  for (index_t s : keep) out.controls.push_back(st.controls[static_cast<std::size_t>(s)]);
+  return out;
+}
+
 EngineState Engine::save() const {
   EngineState st;
   st.step = step_;

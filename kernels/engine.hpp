@@ -65,6 +65,12 @@ struct EngineState {
 // exactly these particles; the density is recovered from mass and radius.
 std::vector<ParticleSpec> particles_of(const EngineState& state, index_t s);
 
+// The saved state of some of its systems only (`keep`: ascending system indices), renumbered
+// 0, 1, ... in that order, with gids renumbered to stay contiguous per system: what an engine
+// built from just those systems (particles_of the result) restores and continues bitwise, since
+// no system's trajectory depends on the others of its batch.
+EngineState systems_of(const EngineState& state, const std::vector<index_t>& keep);
+
 // Per-system diagnostics (one reduction pass).
 struct Diagnostics {
   double kinetic_translational = 0;  // J, mobile particles

@@ -94,4 +94,86 @@ TEST(IntruderBatch, PhaseBStepLaunchesAllocationsAndCopiesDoNotGrowWithTheBatch)
   EXPECT_EQ(eight.counts.deep_copies, two.counts.deep_copies);
 }
 
+// Repacking (IntruderCase::repack_below): phase B rebuilds its engine without the systems of the
+// members that have finished. Reference: the engine's systems are independent (a system's
+// trajectory does not change by one bit with its batch; Batch tests of the engine), and the
+// rebuilt engine continues from the saved state bitwise (Engine::restore, Restart tests). So
+// every member's results and series must be identical with repacks after each finish and with
+// none, and the repacked run must step fewer particles.
+struct PhaseBRun {
+  std::vector<IntruderResult> results;
+  std::vector<IntruderSeries> series;
+  PhaseBStats stats;
+};
+
+PhaseBRun run_members(const std::vector<IntruderCase>& cs, const ShearedBed& bed) {
+  std::vector<const IntruderCase*> cases;
+  for (const IntruderCase& c : cs) cases.push_back(&c);
+  const std::vector<const ShearedBed*> beds(cs.size(), &bed);
+  Progress progress(1, 0, false);
+  PhaseBRun out;
+  out.results.resize(cs.size());
+  out.series.resize(cs.size());
+  std::vector<int> done_count(cs.size(), 0);
+  const IntruderDone done = [&](std::size_t k, const IntruderResult& r, const IntruderSeries& s) {
+    ++done_count[k];
+    out.results[k] = r;
+    out.series[k] = s;
+  };
+  measure_intruders(cases, beds, progress, done, {}, &out.stats);
+  for (std::size_t k = 0; k < cs.size(); ++k) EXPECT_EQ(done_count[k], 1) << "member " << k;
+  return out;
+}
+
+TEST(IntruderBatch, RepackingFinishedMembersAwayChangesNoResultBitwise) {
+  const auto member = [](double measure, double density_ratio, double size_ratio, double repack) {
+    CaseReader reader = CaseReader::from_string(
+        "[run]\nsettle_time = 0.1\nshear_time = 0.1\nprogress = false\n"
+        "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\n"
+        "[intruder]\nsettle_in_time = 0.005\nmin_time = 0\ntarget_rel_error = 0\nmeasure_time = " +
+            std::to_string(measure) + "\ndensity_ratio = " + std::to_string(density_ratio) +
+            "\nsize_ratio = " + std::to_string(size_ratio) + "\nrepack_below = " + std::to_string(repack) + "\n",
+        "repack");
+    return read_intruder_case(reader);
+  };
+  const IntruderCase base = member(0.01, 1, 2, 0);
+  Progress progress_a(1, 0, false);
+  const std::vector<ShearedBed> bed = shear_beds({base.shear}, progress_a);
+  ASSERT_TRUE(bed[0].error.empty()) << bed[0].error;
+  // Three members that finish one after the other (0.03, 0.01, 0.02 s): repack_below = 1 repacks
+  // after each of the first two finishes; 0 never does.
+  std::vector<IntruderCase> never, always;
+  const double measure[3] = {0.03, 0.01, 0.02}, rho[3] = {1, 2, 1.5}, size[3] = {2, 1.5, 1};
+  for (int k = 0; k < 3; ++k) {
+    never.push_back(member(measure[k], rho[k], size[k], 0));
+    always.push_back(member(measure[k], rho[k], size[k], 1));
+  }
+  const PhaseBRun a = run_members(never, bed[0]);
+  const PhaseBRun b = run_members(always, bed[0]);
+  EXPECT_EQ(a.stats.repacks, 0);
+  EXPECT_EQ(b.stats.repacks, 2);
+  EXPECT_EQ(a.stats.steps, b.stats.steps);
+  EXPECT_LT(b.stats.particle_steps, 0.8 * a.stats.particle_steps);
+  for (int k = 0; k < 3; ++k) {
+    SCOPED_TRACE("member " + std::to_string(k));
+    const IntruderResult &ra = a.results[k], &rb = b.results[k];
+    ASSERT_TRUE(ra.error.empty()) << ra.error;
+    ASSERT_TRUE(rb.error.empty()) << rb.error;
+    EXPECT_EQ(ra.measured_time, rb.measured_time);
+    EXPECT_NEAR(ra.measured_time, measure[k], 1e-3);
+    EXPECT_EQ(ra.force, rb.force);
+    EXPECT_EQ(ra.force_err, rb.force_err);
+    EXPECT_EQ(ra.z_eq, rb.z_eq);
+    EXPECT_NE(ra.force, 0.0);
+    const IntruderSeries &sa = a.series[k], &sb = b.series[k];
+    ASSERT_GT(sa.z.size(), 5u);
+    EXPECT_EQ(sa.time, sb.time);
+    EXPECT_EQ(sa.z, sb.z);
+    EXPECT_EQ(sa.wall_height, sb.wall_height);
+    EXPECT_EQ(sa.contact_ratio, sb.contact_ratio);
+    EXPECT_EQ(sa.lag_intruder, sb.lag_intruder);
+    EXPECT_EQ(sa.lag_bed, sb.lag_bed);
+  }
+}
+
 }  // namespace

@@ -284,7 +284,6 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         bp.push_back(&beds[bed_of[k]]);
         batch_particles += static_cast<long>(beds[bed_of[k]].state.size()) + 1;
       }
-      double longest = 0;  // s of phase B the batch stepped: settle-in and measurement
       const auto done = [&](std::size_t k, const IntruderResult& res, const IntruderSeries& series) {
         const std::size_t mi = ms[k];
         const CampaignMember& m = c.members[mi];
@@ -303,7 +302,6 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
             out.attr("/", "campaign_batch_particles", static_cast<double>(batch_particles));
           });
           ++run.ran;
-          longest = std::max(longest, res.settle_in_time + res.measured_time);
           if (res.mode == "tethered")
             std::fprintf(o.log, "  %s: F/(m_i g) = %.3f +- %.3f, F/(phi rho g V_i) = %.3f +- %.3f (%s, %.2f s)\n",
                          m.name.c_str(), res.f_over_mg, res.f_over_mg_err, res.f_over_buoyancy, res.f_over_buoyancy_err,
@@ -320,14 +318,16 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
           std::raise(SIGKILL);
         }
       };
-      const std::vector<IntruderResult> results = measure_intruders(cp, bp, progress, done);
+      PhaseBStats stats_b;
+      const std::vector<IntruderResult> results = measure_intruders(cp, bp, progress, done, {}, &stats_b);
       (void)results;
-      const long steps_b = std::lround(longest / cases[ms.front()].shear.dt);
       const double wall_b = std::chrono::duration<double>(std::chrono::steady_clock::now() - tb).count();
-      run.particle_steps += static_cast<long long>(batch_particles) * steps_b;
+      run.particle_steps += static_cast<long long>(stats_b.particle_steps);
       progress.finish();
-      std::fprintf(o.log, "  phase B (intruders): %zu systems, %ld spheres, %ld steps, %.1f s, %.3g particle-steps/s\n",
-                   ms.size(), batch_particles, steps_b, wall_b, wall_b > 0 ? batch_particles * double(steps_b) / wall_b : 0.0);
+      std::fprintf(o.log,
+                   "  phase B (intruders): %zu systems, %ld spheres, %ld steps, %d repack%s, %.1f s, %.3g particle-steps/s\n",
+                   ms.size(), batch_particles, stats_b.steps, stats_b.repacks, stats_b.repacks == 1 ? "" : "s", wall_b,
+                   wall_b > 0 ? stats_b.particle_steps / wall_b : 0.0);
       std::fflush(o.log);
     } catch (const IoError&) {
       throw;  // an unwritable folder or full disk stops the campaign

@@ -17,6 +17,17 @@ void Controller::update(Engine& e, double dt_to_next) {
   e.push_controls();
 }
 
+void Controller::renumber_systems(const std::vector<index_t>& new_index) {
+  std::vector<std::pair<index_t, std::unique_ptr<ControlTerm>>> kept;
+  for (auto& t : terms_) {
+    if (t.first < 0 || static_cast<std::size_t>(t.first) >= new_index.size())
+      throw std::invalid_argument("Controller::renumber_systems: no new index for system " + std::to_string(t.first));
+    const index_t s = new_index[static_cast<std::size_t>(t.first)];
+    if (s >= 0) kept.emplace_back(s, std::move(t.second));
+  }
+  terms_ = std::move(kept);
+}
+
 std::vector<double> Controller::state() const {
   std::vector<double> out;
   for (const auto& t : terms_) {

@@ -42,6 +42,9 @@ class Controller {
   // Every term's state, in term order, end to end; set_state splits it by the terms' sizes.
   std::vector<double> state() const;
   void set_state(const std::vector<double>& s);
+  // After the engine was rebuilt with some systems only: system s becomes new_index[s]; the terms
+  // of systems mapped to -1 go (the others keep their state and their order).
+  void renumber_systems(const std::vector<index_t>& new_index);
 
  private:
   std::vector<std::pair<index_t, std::unique_ptr<ControlTerm>>> terms_;

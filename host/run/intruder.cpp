@@ -33,6 +33,7 @@ IntruderCase read_intruder_case(CaseReader& r) {
   c.sample_interval = r.number("intruder", "sample_interval", 0.001, "s", Range::open_closed(0, 10));
   c.neutral_threshold = r.number("intruder", "neutral_threshold", 3, "d", Range::nonnegative());
   c.shell = r.number("intruder", "shell", 1, "d", Range::open_closed(0, 10));
+  c.repack_below = r.number("intruder", "repack_below", 0.7, "of the engine's spheres", Range::closed(0, 1));
   c.shear = read_shear_case(r);
   if (!own_friction) c.friction = c.shear.material.friction;
   // Widening rule: the periodic box is at least 3 R d long and wide, so that the intruder's
@@ -413,7 +414,8 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
 
 std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCase*>& cases,
                                               const std::vector<const ShearedBed*>& beds, Progress& progress,
-                                              const IntruderDone& done, const PhaseHooks& hooks) {
+                                              const IntruderDone& done, const PhaseHooks& hooks,
+                                              PhaseBStats* stats) {
   const ProfileRegion region("segforce::measure_intruders (phase B)");
   const std::size_t S = cases.size();
   const Checkpoint* restart = hooks.restart;
@@ -441,7 +443,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
 
   std::vector<Measurement> m(S);
   std::vector<SystemSpec> specs;
-  std::vector<std::size_t> system_of(S);  // engine system of member k (failed beds get none)
+  std::vector<index_t> system_of(S, -1);  // engine system of member k (-1: failed bed, or repacked away)
   Controller ctl;
   gid_t first_gid = 0;
   for (std::size_t k = 0; k < S; ++k) {
@@ -493,7 +495,9 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     for (std::size_t k = 0; k < S; ++k) results[k] = m[k].res;
     return results;
   }
-  Engine b(engine_config(s0), MaterialTable(materials), specs);
+  // The engine is a pointer: it is rebuilt without the finished members' systems (repack below).
+  std::unique_ptr<Engine> engine = std::make_unique<Engine>(engine_config(s0), MaterialTable(materials), specs);
+  Engine* b = engine.get();
   // The run's clock (PhaseHooks): phase A's steps and time, then phase B's.
   const double t_phase_a = s0.settle_time + s0.shear_time;
   const long n_phase_a = std::lround(s0.settle_time / s0.dt) + std::lround(s0.shear_time / s0.dt);
@@ -501,10 +505,10 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     StateReader read(restart->driver);
     std::vector<double> controller;
     read("intruders.controller", controller);
-    b.restore(restart->engine);
+    b->restore(restart->engine);
     ctl.set_state(controller);
   } else {
-    for (Measurement& mk : m) mk.t_start = b.time() + mk.settle_steps * s0.dt;
+    for (Measurement& mk : m) mk.t_start = b->time() + mk.settle_steps * s0.dt;
   }
   const auto save = [&](DriverState& ds) {
     StateWriter write(ds);
@@ -513,73 +517,147 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       if (beds[k]->error.empty()) m[k].fields(write, member_key(k));
   };
   const auto end_member = [&](std::size_t k) {
-    m[k].finish(std::max(0.0, b.time() - m[k].t_start), progress.elapsed_s());
+    m[k].finish(std::max(0.0, b->time() - m[k].t_start), progress.elapsed_s());
     if (done) done(k, m[k].res, m[k].series);
   };
   // Members that had finished (or failed) before the checkpoint get their results again.
   if (restart)
     for (std::size_t k = 0; k < S; ++k)
       if (beds[k]->error.empty() && !m[k].active && done) done(k, m[k].res, m[k].series);
+  const auto has_system = [&](std::size_t k) { return beds[k]->error.empty() && system_of[k] >= 0; };
   // Slab profiles of every system, for the bed's x lag next to the intruder's.
-  const index_t nsys = static_cast<index_t>(specs.size());
   int nslab = 1;
-  Kokkos::View<ProfileSpec*, MemSpace> pspec("segforce::intruder::pspec_b", nsys);
-  auto ph = Kokkos::create_mirror_view(pspec);
   for (std::size_t k = 0; k < S; ++k) {
     if (!m[k].active) continue;
     const ShearCase& sc = cases[k]->shear;
-    const double dz = sc.slab_d * sc.bed.d;
-    nslab = std::max(nslab, static_cast<int>(std::ceil((sc.height_d + 2) * sc.bed.d / dz)));
-    ph(static_cast<index_t>(system_of[k])).z0 = 0;
-    ph(static_cast<index_t>(system_of[k])).dz = dz;
+    nslab = std::max(nslab, static_cast<int>(std::ceil((sc.height_d + 2) * sc.bed.d / (sc.slab_d * sc.bed.d))));
   }
-  Kokkos::deep_copy(pspec, ph);
-  ProfileView acc("segforce::intruder::acc_b", nsys, nslab, profile::NCOL);
-  auto acc_h = Kokkos::create_mirror_view(acc);
-  ProfileView acc_scratch;  // accumulate_profiles' per-chunk rows, kept between samples
+  // The per-system reads (slab profiles; the intruders of all systems are read together: one
+  // kernel and one copy per sample step, kernels/intruder_stats.hpp, whichever members sample).
+  // Made once per engine: again after a repack.
+  Kokkos::View<ProfileSpec*, MemSpace> pspec;
+  decltype(Kokkos::create_mirror_view(pspec)) ph;
+  ProfileView acc, acc_scratch;  // acc_scratch: accumulate_profiles' per-chunk rows, kept between samples
+  decltype(Kokkos::create_mirror_view(acc)) acc_h;
+  std::unique_ptr<IntruderProbes> probes;
+  const auto make_reads = [&]() {
+    const index_t nsys = b->nsystems();
+    pspec = Kokkos::View<ProfileSpec*, MemSpace>("segforce::intruder::pspec_b", nsys);
+    ph = Kokkos::create_mirror_view(pspec);
+    std::vector<ProbeTarget> targets(nsys);
+    for (std::size_t k = 0; k < S; ++k) {
+      if (!has_system(k)) continue;
+      const Measurement& mk = m[k];
+      const index_t sys = system_of[k];
+      targets[sys] = ProbeTarget{mk.gid, mk.r_i, mk.c->shell * mk.c->shear.bed.d + mk.r_i};
+      if (!mk.active) continue;
+      ph(sys).z0 = 0;
+      ph(sys).dz = cases[k]->shear.slab_d * cases[k]->shear.bed.d;
+    }
+    Kokkos::deep_copy(pspec, ph);
+    acc = ProfileView("segforce::intruder::acc_b", nsys, nslab, profile::NCOL);
+    acc_h = Kokkos::create_mirror_view(acc);
+    acc_scratch = ProfileView();
+    probes = std::make_unique<IntruderProbes>(targets);
+  };
+  make_reads();
   long max_steps = 0;
   for (const Measurement& mk : m) max_steps = std::max(max_steps, mk.active ? mk.settle_steps + mk.max_steps : 0);
   std::size_t active = 0;
   for (const Measurement& mk : m) active += mk.active ? 1 : 0;
-  // The intruders of all systems are read together (one kernel and one copy per sample step,
-  // kernels/intruder_stats.hpp), whichever members sample; the views live as long as the phase.
-  std::vector<ProbeTarget> targets(nsys);
-  for (std::size_t k = 0; k < S; ++k) {
-    if (!beds[k]->error.empty()) continue;
-    const Measurement& mk = m[k];
-    targets[system_of[k]] = ProbeTarget{mk.gid, mk.r_i, mk.c->shell * mk.c->shear.bed.d + mk.r_i};
-  }
-  IntruderProbes probes(targets);
-  for (long step = b.step_count(); step < max_steps && active > 0; ++step) {
-    ctl.update(b, s0.dt);
-    b.step();
+
+  // Repack: once the running members' systems hold fewer than repack_below of the engine's
+  // spheres, the engine is rebuilt with those systems only (saved, cut to them by systems_of,
+  // restored), so that finished members stop costing steps. No system's trajectory depends on
+  // the others of its engine, so the results do not change by one bit (IntruderBatch tests).
+  // Not on a run with checkpoints (hooks): a checkpoint holds the whole batch's engine.
+  const double repack_below = cases.front()->repack_below;
+  const bool may_repack = repack_below > 0 && !restart && !hooks.after_step && !hooks.finish;
+  std::vector<long> system_size(specs.size());
+  for (std::size_t s = 0; s < specs.size(); ++s) system_size[s] = static_cast<long>(specs[s].particles.size());
+  const auto repack = [&]() {
+    const EngineState saved = b->save();
+    const index_t nsys = b->nsystems();
+    std::vector<char> keep_flag(static_cast<std::size_t>(nsys), 0);
+    for (std::size_t k = 0; k < S; ++k)
+      if (has_system(k) && m[k].active) keep_flag[system_of[k]] = 1;
+    std::vector<index_t> keep, new_index(static_cast<std::size_t>(nsys), -1);
+    std::vector<gid_t> first_gid_old(static_cast<std::size_t>(nsys), 0), first_gid_new(static_cast<std::size_t>(nsys), 0);
+    gid_t g_old = 0, g_new = 0;
+    for (index_t s = 0; s < nsys; ++s) {
+      first_gid_old[s] = g_old;
+      g_old += static_cast<gid_t>(system_size[s]);
+      if (!keep_flag[s]) continue;
+      new_index[s] = static_cast<index_t>(keep.size());
+      keep.push_back(s);
+      first_gid_new[s] = g_new;
+      g_new += static_cast<gid_t>(system_size[s]);
+    }
+    const EngineState cut = systems_of(saved, keep);
+    std::vector<SystemSpec> kept_specs;
+    std::vector<long> kept_size;
+    for (std::size_t j = 0; j < keep.size(); ++j) {
+      SystemSpec spec = std::move(specs[keep[j]]);
+      spec.particles = particles_of(cut, static_cast<index_t>(j));
+      spec.control = cut.controls[j];
+      kept_specs.push_back(std::move(spec));
+      kept_size.push_back(system_size[keep[j]]);
+    }
+    engine.reset();  // the old engine's device memory goes before the new one's is taken
+    engine = std::make_unique<Engine>(engine_config(s0), MaterialTable(materials), kept_specs);
+    engine->restore(cut);
+    b = engine.get();
+    ctl.renumber_systems(new_index);
+    for (std::size_t k = 0; k < S; ++k) {
+      if (!has_system(k)) continue;
+      const index_t s = system_of[k];
+      if (new_index[s] < 0) {
+        system_of[k] = -1;
+        m[k].servo = nullptr;  // its term went with its system
+        continue;
+      }
+      m[k].gid = m[k].gid - first_gid_old[s] + first_gid_new[s];
+      system_of[k] = new_index[s];
+    }
+    specs = std::move(kept_specs);
+    system_size = std::move(kept_size);
+    make_reads();
+    if (stats) ++stats->repacks;
+  };
+  for (long step = b->step_count(); step < max_steps && active > 0; ++step) {
+    ctl.update(*b, s0.dt);
+    b->step();
+    if (stats) {
+      ++stats->steps;
+      stats->particle_steps += static_cast<double>(b->state().size());
+    }
     bool sample_now = false, shells_now = false;
     for (const Measurement& mk : m) {
       if (!mk.samples_after(step)) continue;
       sample_now = true;
       shells_now = shells_now || mk.next_sample_has_shells();
     }
-    if (sample_now) probes.read(b.state(), b.index_of_gid(), b.geometries(), shells_now);
+    if (sample_now) probes->read(b->state(), b->index_of_gid(), b->geometries(), shells_now);
     bool profiles_now = false;  // profiles of this step computed (once for all members)
     for (std::size_t k = 0; k < S; ++k) {
       Measurement& mk = m[k];
       if (!mk.samples_after(step)) continue;
       const index_t sys = static_cast<index_t>(system_of[k]);
-      const Vec3 xi = probes.position(sys), vi = probes.velocity(sys);
-      mk.series.time.push_back(b.time() - mk.t_start);
+      const Vec3 xi = probes->position(sys), vi = probes->velocity(sys);
+      mk.series.time.push_back(b->time() - mk.t_start);
       mk.series.z.push_back(xi.z);
       mk.series.wall_height.push_back(mk.servo->height());
       if (mk.series.z.size() % 10 == 0) {
         const ShearCase& sc = mk.c->shear;
         const double d = sc.bed.d;
-        const ShellCounts sh = probes.shell(sys);
+        const ShellCounts sh = probes->shell(sys);
         if (sh.neighbours > 0) mk.series.contact_ratio.push_back(static_cast<double>(sh.contacts) / sh.neighbours);
         // x lag behind the stabilising target gammadot z: the intruder's, and the bed's (bulk
         // slabs, the intruder taken out). Their difference is the intruder's slip through the
         // bed, which the stabilising force sets (slip ~ tau_s times the x force mismatch).
         if (!profiles_now) {
           Kokkos::deep_copy(acc, 0.0);
-          b.accumulate_profiles(pspec, acc, acc_scratch);
+          b->accumulate_profiles(pspec, acc, acc_scratch);
           Kokkos::deep_copy(acc_h, acc);
           profiles_now = true;
         }
@@ -600,17 +678,17 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       }
     }
     if ((step + 1) % 1000 == 0) {
-      const auto diag = b.diagnostics();
+      const auto diag = b->diagnostics();
       for (std::size_t k = 0; k < S; ++k) {
         if (!m[k].active) continue;
-        const std::string err = check_system(b, diag, static_cast<index_t>(system_of[k]));
+        const std::string err = check_system(*b, diag, static_cast<index_t>(system_of[k]));
         if (err.empty()) continue;
         m[k].res.error = err;
         end_member(k);
         --active;
       }
-      progress.update(t_phase_a + b.time(), b.step_count());
-      if (!hooks.after_step) stop_if_requested(t_phase_a + b.time());
+      progress.update(t_phase_a + b->time(), b->step_count());
+      if (!hooks.after_step) stop_if_requested(t_phase_a + b->time());
     }
     for (std::size_t k = 0; k < S; ++k) {
       Measurement& mk = m[k];
@@ -618,7 +696,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       const long local = step - mk.settle_steps;
       if (local < 0) continue;
       bool stop = local + 1 >= mk.max_steps;
-      if (mk.c->tethered && (local + 1) % mk.check_every == 0 && b.time() - mk.t_start >= mk.c->min_time &&
+      if (mk.c->tethered && (local + 1) % mk.check_every == 0 && b->time() - mk.t_start >= mk.c->min_time &&
           mk.series.z.size() > 20) {
         mk.evaluate();
         if (std::fabs(mk.res.force) > 0 && mk.res.force_err / std::fabs(mk.res.force) < mk.c->target_rel_error) {
@@ -631,9 +709,15 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
         --active;
       }
     }
-    if (hooks.after_step) hooks.after_step(b, n_phase_a + b.step_count(), t_phase_a + b.time(), save);
+    if (may_repack && active > 0) {
+      long running = 0;
+      for (std::size_t k = 0; k < S; ++k)
+        if (has_system(k) && m[k].active) running += system_size[system_of[k]];
+      if (running < repack_below * static_cast<double>(b->state().size())) repack();
+    }
+    if (hooks.after_step) hooks.after_step(*b, n_phase_a + b->step_count(), t_phase_a + b->time(), save);
   }
-  if (hooks.finish) hooks.finish(b, n_phase_a + b.step_count(), t_phase_a + b.time(), save);
+  if (hooks.finish) hooks.finish(*b, n_phase_a + b->step_count(), t_phase_a + b->time(), save);
   for (std::size_t k = 0; k < S; ++k) results[k] = m[k].res;
   return results;
 }

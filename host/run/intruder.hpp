@@ -30,6 +30,10 @@ struct IntruderCase {
   double sample_interval = 0.001;  // s, intruder height samples
   double neutral_threshold = 3;    // d, untethered: |mean displacement| below it is neutral
   double shell = 1;                // d, N_n counts centres within (shell + R/2) d
+  double repack_below = 0.7;       // phase B of a batch: rebuild the engine without the finished
+                                   // members' systems once the running ones hold fewer than this
+                                   // fraction of its spheres (0: never; the batch's first case's
+                                   // value counts). Speed only: results are the same bit for bit.
   // derived
   double width_d = 0, length_d = 0;  // box after the widening rule
 };
@@ -117,7 +121,8 @@ struct IntruderSeries {
 };
 
 // Called once per member, as soon as it has finished (target uncertainty reached, time limit, or
-// failure: result.error set). Its system keeps stepping, ignored, until the batch is done.
+// failure: result.error set). Its system keeps stepping, ignored, until the batch is done or
+// the engine is repacked without it (IntruderCase::repack_below).
 using IntruderDone = std::function<void(std::size_t member, const IntruderResult&, const IntruderSeries&)>;
 
 // Phase B: inserts each case's intruder into its bed (beds[k] for cases[k]; beds may repeat) and
@@ -125,9 +130,18 @@ using IntruderDone = std::function<void(std::size_t member, const IntruderResult
 // most kMaxMaterials - 1 distinct intruder frictions. On a restart (hooks.restart) only the
 // beds' cells are used (box, walls, lid mass): the particles, the lid and every member's
 // measurement come from the checkpoint, and members that had finished there are `done` at once.
+// What phase B's engine did: steps, particle-steps (the spheres the engine held at each step,
+// which repacks reduce) and repacks.
+struct PhaseBStats {
+  long steps = 0;
+  double particle_steps = 0;
+  int repacks = 0;
+};
+
 std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCase*>& cases,
                                               const std::vector<const ShearedBed*>& beds, Progress& progress,
-                                              const IntruderDone& done = {}, const PhaseHooks& hooks = {});
+                                              const IntruderDone& done = {}, const PhaseHooks& hooks = {},
+                                              PhaseBStats* stats = nullptr);
 
 // The output file of a campaign member (run metadata, resolved case, series, results); `extra`
 // adds to it before the commit. run_intruder writes the same into its RunFiles result.
