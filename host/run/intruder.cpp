@@ -33,7 +33,7 @@ IntruderCase read_intruder_case(CaseReader& r) {
   c.sample_interval = r.number("intruder", "sample_interval", 0.001, "s", Range::open_closed(0, 10));
   c.neutral_threshold = r.number("intruder", "neutral_threshold", 3, "d", Range::nonnegative());
   c.shell = r.number("intruder", "shell", 1, "d", Range::open_closed(0, 10));
-  c.repack_below = r.number("intruder", "repack_below", 0.7, "of the engine's spheres", Range::closed(0, 1));
+  c.repack_below = r.number("intruder", "repack_below", 0.9, "of the engine's spheres", Range::closed(0, 1));
   c.shear = read_shear_case(r);
   if (!own_friction) c.friction = c.shear.material.friction;
   // Widening rule: the periodic box is at least 3 R d long and wide, so that the intruder's

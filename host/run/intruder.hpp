@@ -30,7 +30,7 @@ struct IntruderCase {
   double sample_interval = 0.001;  // s, intruder height samples
   double neutral_threshold = 3;    // d, untethered: |mean displacement| below it is neutral
   double shell = 1;                // d, N_n counts centres within (shell + R/2) d
-  double repack_below = 0.7;       // phase B of a batch: rebuild the engine without the finished
+  double repack_below = 0.9;       // phase B of a batch: rebuild the engine without the finished
                                    // members' systems once the running ones hold fewer than this
                                    // fraction of its spheres (0: never; the batch's first case's
                                    // value counts). Speed only: results are the same bit for bit.
