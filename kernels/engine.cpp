@@ -204,9 +204,9 @@ void Engine::rebuild() {
 
 void Engine::step() {
   const double dt = config_.dt;
-  kick_drift(state_, geom_, control_, dt);
+  const double moved2 = kick_drift(state_, geom_, control_, dt, bins_.x_build);
   const double half_skin = 0.5 * config_.skin;
-  if (max_displacement2(state_, bins_, geom_) > half_skin * half_skin) rebuild();
+  if (moved2 > half_skin * half_skin) rebuild();
   compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer());
   kick(state_, dt);
   ++step_;

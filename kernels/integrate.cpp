@@ -2,7 +2,8 @@
 
 namespace segforce {
 
-void kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control, double dt) {
+double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control, double dt,
+                  const Vec3View& x_build) {
   auto x = state.x;
   auto v = state.v;
   auto w = state.w;
@@ -12,11 +13,14 @@ void kick_drift(const ParticleState& state, const GeometryView& geom, const Cont
   auto inertia = state.inertia;
   auto mobility = state.mobility;
   auto sys = state.system;
+  auto x0 = x_build;
   const double half = 0.5 * dt;
-  Kokkos::parallel_for(
-      "segforce::kick_drift", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
+  double result = 0;
+  Kokkos::parallel_reduce(
+      "segforce::kick_drift", Kokkos::RangePolicy<ExecSpace>(0, state.size()),
+      KOKKOS_LAMBDA(index_t i, double& max_d2) {
         const std::uint8_t mob = mobility(i);
-        if (mob == FROZEN) return;
+        if (mob == FROZEN) return;  // never moves: its displacement stays 0
         const index_t s = sys(i);
         if (mob == MOBILE) {
           const double inv_m = 1.0 / mass(i);
@@ -36,7 +40,11 @@ void kick_drift(const ParticleState& state, const GeometryView& geom, const Cont
         const SystemGeometry& g = geom(s);
         x(i, 0) = wrap(x(i, 0), g.lo[0], g.len[0]);
         x(i, 1) = wrap(x(i, 1), g.lo[1], g.len[1]);
-      });
+        const double d2 = norm2(minimum_image(g, load(x, i) - load(x0, i)));
+        if (d2 > max_d2) max_d2 = d2;
+      },
+      Kokkos::Max<double>(result));
+  return result;
 }
 
 void kick(const ParticleState& state, double dt) {
