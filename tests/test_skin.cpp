@@ -3,7 +3,8 @@
 // r_i + r_j + skin in ascending gid order, a slot whose pair does not touch adds nothing and has
 // its spring at zero, and a persisting contact keeps its spring through every rebuild
 // (kernels/neighbors.hpp). So a larger skin lists more non-touching pairs and rebuilds less often,
-// and a whole intruder run (loading, shear, measurement) must give bitwise the same results.
+// and a whole intruder run (loading, shear, measurement) must give bitwise the same results. So
+// must the pair-once force scheme, which sums the same numbers in the same order.
 #include "host/case/reader.hpp"
 #include "host/run/intruder.hpp"
 #include "host/run/progress.hpp"
@@ -24,11 +25,11 @@ struct SkinRun {
   long rebuilds = 0;                // in phase B
 };
 
-SkinRun run_with_skin(double skin) {
+SkinRun run_with_skin(double skin, const std::string& scheme = "automatic") {
   CaseReader reader = CaseReader::from_string(
       "[run]\nsettle_time = 0.12\nshear_time = 0.05\nprogress = false\n"
       "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 4\n"
-      "[numerics]\nskin = " + std::to_string(skin) + "\n"
+      "[numerics]\nskin = " + std::to_string(skin) + "\nforce_scheme = \"" + scheme + "\"\n"
       "[intruder]\nsize_ratio = 1.5\nsettle_in_time = 0.005\nmeasure_time = 0.02\nmin_time = 0\n"
       "target_rel_error = 0\n",
       "skin");
@@ -69,6 +70,12 @@ TEST(Skin, IntruderRunIsBitwiseTheSameForEverySkin) {
   EXPECT_EQ(thin.series.wall_height, thick.series.wall_height);
   EXPECT_EQ(thin.series.contact_ratio, thick.series.contact_ratio);
   EXPECT_EQ(thin.series.lag_bed, thick.series.lag_bed);
+  // The other force scheme (numerics.force_scheme; ForceSchemes tests of the engine) as well.
+  const SkinRun pairs = run_with_skin(0.1, "pair-once");
+  EXPECT_EQ(pairs.rebuilds, thin.rebuilds);
+  EXPECT_EQ(pairs.bed, thin.bed);
+  EXPECT_EQ(pairs.series.z, thin.series.z);
+  EXPECT_EQ(pairs.result.force, thin.result.force);
 }
 
 }  // namespace

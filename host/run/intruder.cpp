@@ -111,6 +111,7 @@ EngineConfig engine_config(const ShearCase& sc) {
   EngineConfig cfg;
   cfg.dt = sc.dt;
   cfg.skin = sc.skin_d * sc.bed.d;
+  cfg.force_scheme = force_scheme_of(sc.force_scheme);
   return cfg;
 }
 
@@ -298,7 +299,8 @@ struct Measurement {
 
 bool can_share_engine(const ShearCase& a, const ShearCase& b) {
   const auto steps = [](double t, double dt) { return std::lround(t / dt); };
-  return a.dt == b.dt && a.skin_d * a.bed.d == b.skin_d * b.bed.d && same_material(a.material, b.material) &&
+  return a.dt == b.dt && a.skin_d * a.bed.d == b.skin_d * b.bed.d && a.force_scheme == b.force_scheme &&
+         same_material(a.material, b.material) &&
          steps(a.settle_time, a.dt) == steps(b.settle_time, b.dt) &&
          steps(a.shear_time, a.dt) == steps(b.shear_time, b.dt) &&
          std::max(1L, steps(a.profile_interval, a.dt)) == std::max(1L, steps(b.profile_interval, b.dt));

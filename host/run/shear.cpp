@@ -17,6 +17,13 @@
 
 namespace segforce {
 
+ForceScheme force_scheme_of(const std::string& name) {
+  if (name == "gather") return ForceScheme::gather;
+  if (name == "pair-once") return ForceScheme::pair_once;
+  if (name == "automatic") return ForceScheme::automatic;
+  throw std::invalid_argument("numerics.force_scheme: \"" + name + "\" is not one of automatic, gather, pair-once");
+}
+
 ShearCase read_shear_case(CaseReader& r) {
   ShearCase c;
   c.name = r.string("run", "name", "shear");
@@ -53,6 +60,7 @@ ShearCase read_shear_case(CaseReader& r) {
   c.wall_max_speed = r.number("shear", "wall_max_speed", 0.2, "m/s", Range::nonnegative());
   c.dt_fraction = r.number("numerics", "dt_fraction", 0.2, "T_R", Range::open_closed(0, 0.3));
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
+  c.force_scheme = r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once"});
   c.slab_d = r.number("numerics", "slab", 1.0, "d", Range::closed(0.05, 100));
   c.bulk_margin_d = r.number("numerics", "bulk_margin", 3.0, "d", Range::nonnegative());
   c.files = read_output_options(r);
@@ -302,6 +310,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   EngineConfig cfg;
   cfg.dt = c.dt;
   cfg.skin = c.skin_d * d;
+  cfg.force_scheme = force_scheme_of(c.force_scheme);
   Engine engine(cfg, MaterialTable({c.material}), {cell.spec});
   ServoWallTerm* servo = nullptr;
   Controller ctl;
