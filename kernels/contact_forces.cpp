@@ -22,6 +22,7 @@ struct Side {
   std::uint8_t mob;
   int mat;
   index_t sys;
+  BoxImage image;  // i's system's box
 };
 
 // One evaluation of pair (i, j) from i's side, as both schemes do it. The spring is this side's.
@@ -36,18 +37,40 @@ struct PairLaw {
   bool sync, advance;
 
   KOKKOS_INLINE_FUNCTION Side side(index_t i) const {
-    return Side{load(x, i), load(v, i), load(w, i), radius(i), mass(i), mobility(i), material(i), sys(i)};
+    const index_t s = sys(i);
+    return Side{load(x, i), load(v, i), load(w, i), radius(i), mass(i), mobility(i), material(i), s,
+                BoxImage(geom(s))};
   }
-  KOKKOS_INLINE_FUNCTION PairForce operator()(const Side& a, index_t j, Vec3& spring) const {
-    PairKinematics kin;
-    kin.dx = minimum_image(geom(a.sys), a.x - load(x, j));
+  // The geometry of the pair: dx (minimum image) and rj, enough for the overlap test, so that
+  // the slots that do not touch (about a third in a packing) load nothing else of j.
+  KOKKOS_INLINE_FUNCTION void geometry(const Side& a, index_t j, PairKinematics& kin) const {
+    kin.dx = a.image(a.x - load(x, j));
+    kin.ri = a.r;
+    kin.rj = radius(j);
+  }
+  KOKKOS_INLINE_FUNCTION static bool overlaps(const PairKinematics& kin, double& r2) {
+    const double rsum = kin.ri + kin.rj;
+    r2 = norm2(kin.dx);
+    return r2 < rsum * rsum;
+  }
+  // The law for a touching pair whose geometry() is in kin.
+  KOKKOS_INLINE_FUNCTION PairForce touching(const Side& a, index_t j, PairKinematics& kin, double r2,
+                                            std::uint8_t mob_j, Vec3& spring) const {
     kin.vr = a.v - load(v, j);
     kin.wi = a.w;
     kin.wj = load(w, j);
-    kin.ri = a.r;
-    kin.rj = radius(j);
-    kin.meff = pair_mass(a.m, mass(j), a.mob, mobility(j));
-    return hertz_mindlin(mats.pair[a.mat][material(j)], kin, spring, dt, sync, advance);
+    kin.meff = pair_mass(a.m, mass(j), a.mob, mob_j);
+    return hertz_mindlin_touching(mats.pair[a.mat][material(j)], kin, r2, spring, dt, sync, advance);
+  }
+  KOKKOS_INLINE_FUNCTION PairForce operator()(const Side& a, index_t j, Vec3& spring) const {
+    PairKinematics kin;
+    geometry(a, j, kin);
+    double r2;
+    if (!overlaps(kin, r2)) {
+      spring = Vec3();
+      return PairForce();
+    }
+    return touching(a, j, kin, r2, mobility(j), spring);
   }
 };
 
@@ -89,16 +112,23 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
         "segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
           const Side a = law.side(i);
           Vec3 force, torque;
-          for (slot_t k = offset(i); k < offset(i + 1); ++k) {
+          const slot_t end = offset(i + 1);
+          for (slot_t k = offset(i); k < end; ++k) {
             const index_t j = idx(k);
-            if (a.mob != MOBILE && mobility(j) != MOBILE) continue;  // wall against wall: no contact law
-            Vec3 spring = load(hist, k);
-            const PairForce pf = law(a, j, spring);
-            if (advance) store(hist, k, spring);
-            if (pf.touching) {
-              force += pf.force;
-              torque += pf.torque;
+            const std::uint8_t mob_j = mobility(j);
+            if (a.mob != MOBILE && mob_j != MOBILE) continue;  // wall against wall: no contact law
+            PairKinematics kin;
+            law.geometry(a, j, kin);
+            double r2;
+            if (!PairLaw::overlaps(kin, r2)) {  // apart: the spring resets, nothing else to do
+              if (advance) store(hist, k, Vec3());
+              continue;
             }
+            Vec3 spring = load(hist, k);
+            const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring);
+            if (advance) store(hist, k, spring);
+            force += pf.force;
+            torque += pf.torque;
           }
           if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, a.v, flags(i));
           store(f, i, force);

@@ -26,6 +26,22 @@ struct PairConstants {
   double g_star = 0;  // effective shear modulus G*, Pa
   double beta = 0;    // ln(e)/sqrt(ln(e)^2 + pi^2), negative for e < 1
   double friction = 0;
+  // Derived by `derive()` (MaterialTable keeps them current), so that the kernel multiplies
+  // instead of recomputing them per slot:
+  double kn_per_sqrt_rd = 0;  // k_n / sqrt(R* delta) = (4/3) Y*, Pa
+  double st_per_sqrt_rd = 0;  // s_t / sqrt(R* delta) = 8 G*, Pa
+  double gn_per_sqrt = 0;     // gamma_n / sqrt(sqrt(R* delta) m*) = -2 sqrt(5/6) beta sqrt(2 Y*)
+  // gamma_t / gamma_n = sqrt(s_t / s_n) = sqrt(8 G* / (2 Y*)): one square root per pair type
+  // instead of one per touching slot.
+  double gt_per_gn = 0;
+
+  void derive() {
+    constexpr double two_sqrt_5_6 = 1.8257418583505538;  // 2 sqrt(5/6)
+    kn_per_sqrt_rd = (4.0 / 3.0) * y_star;
+    st_per_sqrt_rd = 8.0 * g_star;
+    gn_per_sqrt = -two_sqrt_5_6 * beta * std::sqrt(2.0 * y_star);
+    gt_per_gn = std::sqrt(4.0 * g_star / y_star);
+  }
 };
 
 // The per-material-pair table the kernels carry by value.
@@ -55,12 +71,15 @@ struct MaterialTable {
                           2 * (2 - j.poisson_ratio) * (1 + j.poisson_ratio) / j.youngs_modulus);
         p.beta = beta_of(i.restitution < j.restitution ? i.restitution : j.restitution);
         p.friction = i.friction < j.friction ? i.friction : j.friction;
+        p.derive();
       }
     }
   }
   void set_pair(int a, int b, double restitution, double friction) {
     pair[a][b].beta = pair[b][a].beta = beta_of(restitution);
     pair[a][b].friction = pair[b][a].friction = friction;
+    pair[a][b].derive();
+    pair[b][a].derive();
   }
   static double beta_of(double e) {
     const double le = std::log(e);
@@ -103,15 +122,12 @@ struct PairForce {
 //
 // `advance` = false evaluates the force without moving the spring (the set-up evaluation
 // before the first step, as LAMMPS/LIGGGHTS do).
-KOKKOS_INLINE_FUNCTION PairForce hertz_mindlin(const PairConstants& c, const PairKinematics& k, Vec3& xi,
-                                               double dt, bool synchronised, bool advance = true) {
+// The law for a pair known to overlap: r2 = |dx|^2 < (ri + rj)^2, computed by the caller
+// (loops test the overlap first and load the rest of j only for touching slots).
+KOKKOS_INLINE_FUNCTION PairForce hertz_mindlin_touching(const PairConstants& c, const PairKinematics& k, double r2,
+                                                        Vec3& xi, double dt, bool synchronised, bool advance) {
   PairForce out;
   const double rsum = k.ri + k.rj;
-  const double r2 = norm2(k.dx);
-  if (r2 >= rsum * rsum) {
-    xi = Vec3();
-    return out;
-  }
   const double r = math::sqrt(r2);
   const double inv_r = 1.0 / r;
   const Vec3 n = k.dx * inv_r;
@@ -128,15 +144,15 @@ KOKKOS_INLINE_FUNCTION PairForce hertz_mindlin(const PairConstants& c, const Pai
   const double cj = k.rj - 0.5 * out.delta;
   const Vec3 vt = k.vr - vn * nh - cross(ci * k.wi + cj * k.wj, nh);
 
+  // k_n = (4/3) Y* sqrt(R* delta), k_t = s_t = 8 G* sqrt(R* delta),
+  // gamma_n = -2 sqrt(5/6) beta sqrt(s_n m*) with s_n = 2 Y* sqrt(R* delta),
+  // gamma_t = -2 sqrt(5/6) beta sqrt(s_t m*) = gamma_n sqrt(s_t / s_n).
   const double r_star = k.ri * k.rj / rsum;
   const double sqrt_rd = math::sqrt(r_star * out.delta);
-  const double s_n = 2.0 * c.y_star * sqrt_rd;
-  const double s_t = 8.0 * c.g_star * sqrt_rd;
-  const double k_n = (4.0 / 3.0) * c.y_star * sqrt_rd;
-  const double k_t = s_t;
-  constexpr double two_sqrt_5_6 = 1.8257418583505538;  // 2 sqrt(5/6)
-  const double gamma_n = -two_sqrt_5_6 * c.beta * math::sqrt(s_n * k.meff);
-  const double gamma_t = -two_sqrt_5_6 * c.beta * math::sqrt(s_t * k.meff);
+  const double k_n = c.kn_per_sqrt_rd * sqrt_rd;
+  const double k_t = c.st_per_sqrt_rd * sqrt_rd;
+  const double gamma_n = c.gn_per_sqrt * math::sqrt(sqrt_rd * k.meff);
+  const double gamma_t = c.gt_per_gn * gamma_n;
 
   const double fn = k_n * out.delta - gamma_n * vn;
 
@@ -158,6 +174,17 @@ KOKKOS_INLINE_FUNCTION PairForce hertz_mindlin(const PairConstants& c, const Pai
   // j sees n' = -n and ft' = -ft, so cross(n', ft') is this same product bit for bit.
   out.torque_j = -cj * n_x_ft;
   return out;
+}
+
+KOKKOS_INLINE_FUNCTION PairForce hertz_mindlin(const PairConstants& c, const PairKinematics& k, Vec3& xi,
+                                               double dt, bool synchronised, bool advance = true) {
+  const double rsum = k.ri + k.rj;
+  const double r2 = norm2(k.dx);
+  if (r2 >= rsum * rsum) {
+    xi = Vec3();
+    return PairForce();
+  }
+  return hertz_mindlin_touching(c, k, r2, xi, dt, synchronised, advance);
 }
 
 // Elastic energy stored in one contact (both springs), for diagnostics: the Hertz normal

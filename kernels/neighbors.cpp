@@ -224,13 +224,13 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
   auto offset = list.offset;
   Kokkos::parallel_for(
       "segforce::build_neighbor_list::count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
-        const SystemGeometry& g = geom(sys(i));
+        const BoxImage image(geom(sys(i)));
         const Vec3 xi = load(x, i);
         const double ri = radius(i);
         slot_t cnt = 0;
         scan(i, [&](index_t j) {
           const double cut = ri + radius(j) + skin;
-          if (norm2(minimum_image(g, xi - load(x, j))) < cut * cut) ++cnt;
+          if (norm2(image(xi - load(x, j))) < cut * cut) ++cnt;
         });
         offset(i + 1) = cnt;
       });
@@ -259,14 +259,14 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
 
   Kokkos::parallel_for(
       "segforce::build_neighbor_list::fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
-        const SystemGeometry& g = geom(sys(i));
+        const BoxImage image(geom(sys(i)));
         const Vec3 xi = load(x, i);
         const double ri = radius(i);
         const slot_t b = offset(i);
         slot_t e = b;
         scan(i, [&](index_t j) {
           const double cut = ri + radius(j) + skin;
-          if (norm2(minimum_image(g, xi - load(x, j))) < cut * cut) {
+          if (norm2(image(xi - load(x, j))) < cut * cut) {
             // insertion into the gid-ordered list
             const gid_t key = gid(j);
             slot_t m = e - 1;

@@ -66,12 +66,34 @@ struct SystemControl {
 using GeometryView = Kokkos::View<SystemGeometry*, MemSpace>;
 using ControlView = Kokkos::View<SystemControl*, MemSpace>;
 
-// Minimum image in the periodic directions of a system.
+// Minimum image in the periodic directions of a system, for any displacement.
 KOKKOS_INLINE_FUNCTION Vec3 minimum_image(const SystemGeometry& g, Vec3 d) {
   d.x -= g.len[0] * math::nearbyint(d.x / g.len[0]);
   d.y -= g.len[1] * math::nearbyint(d.y / g.len[1]);
   return d;
 }
+
+// Minimum image of the difference of two positions inside the box (kick_drift wraps x and y
+// every step), i.e. |d| < 1.5 len: one shift of +-len where |d| passes half the box. The hot
+// loops (contact forces, neighbour build) use it instead of minimum_image: no division and no
+// nearbyint, which a generic x86-64 build calls in libm through the PLT. Exactly odd,
+// image(-d) == -image(d) bit for bit (the shift is odd, IEEE subtraction is sign-symmetric),
+// which the two sides of a pair rely on. It agrees with minimum_image except within rounding of
+// |d| = len/2, where both images are equally near (tests/test_neighbors.cpp, BoxImage*).
+// Built once per particle: the half lengths stay in registers across its slots.
+struct BoxImage {
+  double len_x, len_y, half_x, half_y;
+  KOKKOS_INLINE_FUNCTION explicit BoxImage(const SystemGeometry& g)
+      : len_x(g.len[0]), len_y(g.len[1]), half_x(0.5 * g.len[0]), half_y(0.5 * g.len[1]) {}
+  KOKKOS_INLINE_FUNCTION static double shift(double d, double len, double half) {
+    return d > half ? len : (d < -half ? -len : 0.0);
+  }
+  KOKKOS_INLINE_FUNCTION Vec3 operator()(Vec3 d) const {
+    d.x -= shift(d.x, len_x, half_x);
+    d.y -= shift(d.y, len_y, half_y);
+    return d;
+  }
+};
 
 KOKKOS_INLINE_FUNCTION double wrap(double x, double lo, double len) {
   double s = x - lo;
