@@ -4,6 +4,7 @@ project(segforce VERSION 0.1.0 LANGUAGES C CXX)
 option(SEGFORCE_TESTS "Build the GoogleTest suite (run with ctest)" ON)
 option(SEGFORCE_BENCH "Build the benchmark executables in bench/" ON)
 option(SEGFORCE_WERROR "Treat compiler warnings as errors" OFF)
+option(SEGFORCE_NATIVE "Host (OpenMP) builds with GCC/Clang: -march=native (contraction stays off)" OFF)
 set(SEGFORCE_BACKEND "openmp" CACHE STRING "Kokkos backend the build expects: openmp, cuda or hip")
 set_property(CACHE SEGFORCE_BACKEND PROPERTY STRINGS openmp cuda hip)
 set(SEGFORCE_SANITIZE "" CACHE STRING "Sanitizers for debug builds, e.g. address,undefined")
@@ -88,6 +89,15 @@ if(SEGFORCE_BACKEND STREQUAL "cuda")
 endif()
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_options(segforce_core PUBLIC $<$<COMPILE_LANGUAGE:CXX>:-ffp-contract=off>)
+endif()
+# The instruction set of the build machine for the host code (AVX2/AVX-512: more registers for
+# the contact kernel, roundsd inline). Binaries then run only on such CPUs, hence off by default.
+# -ffp-contract=off above still holds: the FMA instructions are there but never formed on their own.
+if(SEGFORCE_NATIVE)
+  if(NOT SEGFORCE_BACKEND STREQUAL "openmp" OR NOT CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    message(FATAL_ERROR "SEGFORCE_NATIVE: only for the openmp backend with GCC or Clang")
+  endif()
+  target_compile_options(segforce_core PUBLIC $<$<COMPILE_LANGUAGE:CXX>:-march=native>)
 endif()
 
 add_executable(segforce host/cli/main.cpp)

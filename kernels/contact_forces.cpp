@@ -43,7 +43,7 @@ struct PairLaw {
   }
   // The geometry of the pair: dx (minimum image) and rj, enough for the overlap test, so that
   // the slots that do not touch (about a third in a packing) load nothing else of j.
-  KOKKOS_INLINE_FUNCTION void geometry(const Side& a, index_t j, PairKinematics& kin) const {
+  KOKKOS_FORCEINLINE_FUNCTION void geometry(const Side& a, index_t j, PairKinematics& kin) const {
     kin.dx = a.image(a.x - load(x, j));
     kin.ri = a.r;
     kin.rj = radius(j);
@@ -54,7 +54,7 @@ struct PairLaw {
     return r2 < rsum * rsum;
   }
   // The law for a touching pair whose geometry() is in kin.
-  KOKKOS_INLINE_FUNCTION PairForce touching(const Side& a, index_t j, PairKinematics& kin, double r2,
+  KOKKOS_FORCEINLINE_FUNCTION PairForce touching(const Side& a, index_t j, PairKinematics& kin, double r2,
                                             std::uint8_t mob_j, Vec3& spring) const {
     kin.vr = a.v - load(v, j);
     kin.wi = a.w;
