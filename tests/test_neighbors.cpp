@@ -420,5 +420,55 @@ TEST(NeighborSkin, TrajectoryBitwiseIndependentOfSkin) {
   EXPECT_GT(a.rebuild_count(), b.rebuild_count() + 2) << "the skins should give different rebuild schedules";
 }
 
+// Reference: the definition of the minimum image, d' = d - k len with k an integer and
+// |d'| <= len/2, for differences of two positions inside the box (what the hot loops feed
+// BoxImage); plus exact oddness, image(-d) == -image(d) bit for bit, which the two sides of a
+// pair rely on, and agreement with the general minimum_image (nearbyint) away from |d| = len/2.
+TEST(BoxImage, ExactlyOddNearestImageOfInBoxDifferences) {
+  SystemGeometry g;
+  g.lo[0] = -0.0513;
+  g.lo[1] = 0.0217;
+  g.len[0] = 0.1031;
+  g.len[1] = 0.0779;
+  const BoxImage image(g);
+  std::mt19937_64 rng(7);
+  std::vector<Vec3> d;
+  for (int k = 0; k < 200000; ++k) {
+    Vec3 a, b;
+    for (Vec3* p : {&a, &b}) {
+      p->x = g.lo[0] + g.len[0] * std::generate_canonical<double, 64>(rng);
+      p->y = g.lo[1] + g.len[1] * std::generate_canonical<double, 64>(rng);
+      p->z = std::generate_canonical<double, 64>(rng) - 0.5;
+    }
+    d.push_back(a - b);
+  }
+  // the edges: half a box (a tie, kept), one ulp either side of it, a whole box, zeros
+  for (double hx : {0.5 * g.len[0], std::nextafter(0.5 * g.len[0], 1.0), std::nextafter(0.5 * g.len[0], 0.0),
+                    std::nextafter(g.len[0], 0.0), 0.0, -0.0, 1e-300})
+    d.push_back(Vec3(hx, 0.5 * g.len[1], 0.25));
+  int ties = 0;
+  for (const Vec3& v : d) {
+    const Vec3 p = image(v), m = image(-v);
+    ASSERT_TRUE(same(m, -p)) << "not odd at d = (" << v.x << ", " << v.y << ")";
+    const double len[2] = {g.len[0], g.len[1]};
+    const double din[2] = {v.x, v.y}, dout[2] = {p.x, p.y};
+    for (int a = 0; a < 2; ++a) {
+      ASSERT_LE(std::abs(dout[a]), 0.5 * len[a]) << "not the nearest image, axis " << a << ", d = " << din[a];
+      const double k = (din[a] - dout[a]) / len[a];
+      ASSERT_NEAR(k, std::round(k), 1e-12) << "shift not a whole box, axis " << a << ", d = " << din[a];
+      ASSERT_LE(std::abs(std::round(k)), 1.0);
+    }
+    ASSERT_EQ(bits(p.z), bits(v.z));
+    const Vec3 q = minimum_image(g, v);
+    if (std::abs(std::abs(v.x) - 0.5 * len[0]) < 1e-12 * len[0] ||
+        std::abs(std::abs(v.y) - 0.5 * len[1]) < 1e-12 * len[1]) {
+      ++ties;
+      continue;
+    }
+    ASSERT_TRUE(p.x == q.x && p.y == q.y) << "differs from minimum_image at d = (" << v.x << ", " << v.y << ")";
+  }
+  EXPECT_GE(ties, 4);
+}
+
 }  // namespace
 }  // namespace segforce
