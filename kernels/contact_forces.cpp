@@ -53,14 +53,19 @@ struct PairLaw {
     r2 = norm2(kin.dx);
     return r2 < rsum * rsum;
   }
-  // The law for a touching pair whose geometry() is in kin.
+  // The law for a touching pair whose geometry() is in kin; with compile-time sync/advance
+  // where the caller has them (GatherForces), with the runtime ones otherwise.
   KOKKOS_FORCEINLINE_FUNCTION PairForce touching(const Side& a, index_t j, PairKinematics& kin, double r2,
-                                            std::uint8_t mob_j, Vec3& spring) const {
+                                                 std::uint8_t mob_j, Vec3& spring, bool sync_, bool advance_) const {
     kin.vr = a.v - load(v, j);
     kin.wi = a.w;
     kin.wj = load(w, j);
     kin.meff = pair_mass(a.m, mass(j), a.mob, mob_j);
-    return hertz_mindlin_touching(mats.pair[a.mat][material(j)], kin, r2, spring, dt, sync, advance);
+    return hertz_mindlin_touching(mats.pair[a.mat][material(j)], kin, r2, spring, dt, sync_, advance_);
+  }
+  KOKKOS_FORCEINLINE_FUNCTION PairForce touching(const Side& a, index_t j, PairKinematics& kin, double r2,
+                                                 std::uint8_t mob_j, Vec3& spring) const {
+    return touching(a, j, kin, r2, mob_j, spring, sync, advance);
   }
   KOKKOS_INLINE_FUNCTION PairForce operator()(const Side& a, index_t j, Vec3& spring) const {
     PairKinematics kin;
@@ -73,6 +78,50 @@ struct PairLaw {
     return touching(a, j, kin, r2, mobility(j), spring);
   }
 };
+
+// The gather scheme's kernel. Sync and Advance are template arguments (one instantiation per
+// combination, as ExaMiniMD's tags): their branches leave the slot loop and dt's factors stay
+// in registers.
+template <bool Sync, bool Advance>
+struct GatherForces {
+  PairLaw law;
+  SlotView offset;
+  IndexView idx;
+  Vec3View hist, f, t;
+  ByteView mobility, flags;
+  ControlView control;
+
+  KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
+    const Side a = law.side(i);
+    Vec3 force, torque;
+    const slot_t end = offset(i + 1);
+    for (slot_t k = offset(i); k < end; ++k) {
+      const index_t j = idx(k);
+      const std::uint8_t mob_j = mobility(j);
+      if (a.mob != MOBILE && mob_j != MOBILE) continue;  // wall against wall: no contact law
+      PairKinematics kin;
+      law.geometry(a, j, kin);
+      double r2;
+      if (!PairLaw::overlaps(kin, r2)) {  // apart: the spring resets, nothing else to do
+        if (Advance) store(hist, k, Vec3());
+        continue;
+      }
+      Vec3 spring = load(hist, k);
+      const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring, Sync, Advance);
+      if (Advance) store(hist, k, spring);
+      force += pf.force;
+      torque += pf.torque;
+    }
+    if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, a.v, flags(i));
+    store(f, i, force);
+    store(t, i, torque);
+  }
+};
+
+template <bool Sync, bool Advance>
+void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n) {
+  Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
+}
 
 }  // namespace
 
@@ -108,32 +157,15 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
   const bool advance = advance_springs;
 
   if (pairs == nullptr) {
-    Kokkos::parallel_for(
-        "segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
-          const Side a = law.side(i);
-          Vec3 force, torque;
-          const slot_t end = offset(i + 1);
-          for (slot_t k = offset(i); k < end; ++k) {
-            const index_t j = idx(k);
-            const std::uint8_t mob_j = mobility(j);
-            if (a.mob != MOBILE && mob_j != MOBILE) continue;  // wall against wall: no contact law
-            PairKinematics kin;
-            law.geometry(a, j, kin);
-            double r2;
-            if (!PairLaw::overlaps(kin, r2)) {  // apart: the spring resets, nothing else to do
-              if (advance) store(hist, k, Vec3());
-              continue;
-            }
-            Vec3 spring = load(hist, k);
-            const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring);
-            if (advance) store(hist, k, spring);
-            force += pf.force;
-            torque += pf.torque;
-          }
-          if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, a.v, flags(i));
-          store(f, i, force);
-          store(t, i, torque);
-        });
+    const index_t n = state.size();
+    if (params.synchronised && advance)
+      gather_forces(GatherForces<true, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
+    else if (params.synchronised)
+      gather_forces(GatherForces<true, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
+    else if (advance)
+      gather_forces(GatherForces<false, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
+    else
+      gather_forces(GatherForces<false, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
     return;
   }
 
