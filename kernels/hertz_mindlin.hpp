@@ -122,8 +122,10 @@ struct PairForce {
 //
 // `advance` = false evaluates the force without moving the spring (the set-up evaluation
 // before the first step, as LAMMPS/LIGGGHTS do).
-// The law for a pair known to overlap: r2 = |dx|^2 < (ri + rj)^2, computed by the caller
-// (loops test the overlap first and load the rest of j only for touching slots).
+//
+// hertz_mindlin_touching is the law for a pair known to overlap, r2 = |dx|^2 < (ri + rj)^2
+// computed by the caller (the gather loop tests the overlap first and loads the rest of j only
+// for touching slots); hertz_mindlin tests the overlap itself.
 KOKKOS_INLINE_FUNCTION PairForce hertz_mindlin_touching(const PairConstants& c, const PairKinematics& k, double r2,
                                                         Vec3& xi, double dt, bool synchronised, bool advance) {
   PairForce out;
