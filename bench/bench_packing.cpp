@@ -14,7 +14,7 @@
 // every `diag-every` steps (as a production run does); wall clock over the whole loop.
 // A second pass of the same length times the phases: Kokkos Tools callbacks registered in
 // this process (the tool interface fences around every kernel and region) add the time of
-// each kernel label to neighbour build (the Engine::rebuild region + max_displacement2),
+// each kernel label to neighbour build (the Engine::rebuild region; the rebuild test is in kick_drift),
 // contact forces, integration, and the diagnostics calls are timed on the host.
 #include "kernels/engine.hpp"
 #include "segforce/version.hpp"
@@ -80,7 +80,7 @@ struct PhaseTimer {
 PhaseTimer* g_timer = nullptr;
 
 Phase classify(const std::string& label) {
-  if (label.find("max_displacement2") != std::string::npos || label.find("sort_by_cell") != std::string::npos ||
+  if (label.find("sort_by_cell") != std::string::npos ||
       label.find("build_neighbor_list") != std::string::npos || label.find("index_of_gid") != std::string::npos)
     return PH_NEIGHBOR;
   if (label.find("compute_forces") != std::string::npos) return PH_FORCES;

@@ -40,7 +40,8 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
         const SystemGeometry& g = geom(s);
         x(i, 0) = wrap(x(i, 0), g.lo[0], g.len[0]);
         x(i, 1) = wrap(x(i, 1), g.lo[1], g.len[1]);
-        const double d2 = norm2(minimum_image(g, load(x, i) - load(x0, i)));
+        // Both positions are inside the box (wrapped here and at the rebuild): BoxImage holds.
+        const double d2 = norm2(BoxImage(g)(load(x, i) - load(x0, i)));
         if (d2 > max_d2) max_d2 = d2;
       },
       Kokkos::Max<double>(result));

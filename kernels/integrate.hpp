@@ -8,7 +8,7 @@ namespace segforce {
 
 // v += dt/2 a, w += dt/2 alpha, x += dt v (then wrap into the periodic box). Returns the largest
 // squared displacement (minimum image) from x_build, the positions of the last neighbour rebuild:
-// the rebuild test, in the same pass over the particles (max_displacement2 is the same number).
+// the engine's rebuild test, in the same pass over the particles.
 double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control, double dt,
                   const Vec3View& x_build);
 

@@ -334,19 +334,4 @@ void build_mirror_slots(const ParticleState& state, NeighborList& list) {
                            " neighbour slots without the partner's slot (the list is not symmetric)");
 }
 
-double max_displacement2(const ParticleState& state, const CellBins& bins, const GeometryView& geom) {
-  auto x = state.x;
-  auto x0 = bins.x_build;
-  auto sys = state.system;
-  double result = 0;
-  Kokkos::parallel_reduce(
-      "segforce::max_displacement2", Kokkos::RangePolicy<ExecSpace>(0, state.size()),
-      KOKKOS_LAMBDA(index_t i, double& m) {
-        const double d2 = norm2(minimum_image(geom(sys(i)), load(x, i) - load(x0, i)));
-        if (d2 > m) m = d2;
-      },
-      Kokkos::Max<double>(result));
-  return result;
-}
-
 }  // namespace segforce

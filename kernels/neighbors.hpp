@@ -67,7 +67,5 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
 // list.owned.
 void build_mirror_slots(const ParticleState& state, NeighborList& list);
 
-// Largest squared displacement (minimum image) since the last rebuild.
-double max_displacement2(const ParticleState& state, const CellBins& bins, const GeometryView& geom);
 
 }  // namespace segforce

@@ -486,7 +486,7 @@ TEST(ShearCase, ForceSchemeIsOneOfTheEngineSchemes) {
   EXPECT_NE(e.find("numerics.force_scheme"), std::string::npos) << e;
   EXPECT_NE(e.find("automatic, gather, pair-once"), std::string::npos) << e;
   CaseReader ok = CaseReader::from_string(kSmallBox + "[numerics]\nforce_scheme = \"pair-once\"\n", "ok.toml");
-  EXPECT_EQ(segforce::force_scheme_of(segforce::read_shear_case(ok).force_scheme), segforce::ForceScheme::pair_once);
+  EXPECT_EQ(segforce::read_shear_case(ok).force_scheme, segforce::ForceScheme::pair_once);
   EXPECT_THROW(segforce::force_scheme_of("pair"), std::invalid_argument);
 }
 

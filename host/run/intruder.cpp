@@ -107,14 +107,6 @@ ShearCell bed_cell(const ShearCase& sc) {
   return build_shear_cell(sc, rng);
 }
 
-EngineConfig engine_config(const ShearCase& sc) {
-  EngineConfig cfg;
-  cfg.dt = sc.dt;
-  cfg.skin = sc.skin_d * sc.bed.d;
-  cfg.force_scheme = force_scheme_of(sc.force_scheme);
-  return cfg;
-}
-
 bool same_material(const Material& a, const Material& b) {
   return a.youngs_modulus == b.youngs_modulus && a.poisson_ratio == b.poisson_ratio &&
          a.restitution == b.restitution && a.friction == b.friction;
@@ -573,10 +565,9 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   // restored), so that finished members stop costing steps. No system's trajectory depends on
   // the others of its engine, so the results do not change by one bit (IntruderBatch tests).
   // Not on a run with checkpoints (hooks): a checkpoint holds the whole batch's engine.
+  // specs[s] stays the engine's system s (its particles: the sizes and the gid ranges).
   const double repack_below = cases.front()->repack_below;
   const bool may_repack = repack_below > 0 && !restart && !hooks.after_step && !hooks.finish;
-  std::vector<long> system_size(specs.size());
-  for (std::size_t s = 0; s < specs.size(); ++s) system_size[s] = static_cast<long>(specs[s].particles.size());
   const auto repack = [&]() {
     const EngineState saved = b->save();
     const index_t nsys = b->nsystems();
@@ -588,22 +579,20 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     gid_t g_old = 0, g_new = 0;
     for (index_t s = 0; s < nsys; ++s) {
       first_gid_old[s] = g_old;
-      g_old += static_cast<gid_t>(system_size[s]);
+      g_old += static_cast<gid_t>(specs[s].particles.size());
       if (!keep_flag[s]) continue;
       new_index[s] = static_cast<index_t>(keep.size());
       keep.push_back(s);
       first_gid_new[s] = g_new;
-      g_new += static_cast<gid_t>(system_size[s]);
+      g_new += static_cast<gid_t>(specs[s].particles.size());
     }
     const EngineState cut = systems_of(saved, keep);
     std::vector<SystemSpec> kept_specs;
-    std::vector<long> kept_size;
     for (std::size_t j = 0; j < keep.size(); ++j) {
       SystemSpec spec = std::move(specs[keep[j]]);
       spec.particles = particles_of(cut, static_cast<index_t>(j));
       spec.control = cut.controls[j];
       kept_specs.push_back(std::move(spec));
-      kept_size.push_back(system_size[keep[j]]);
     }
     engine.reset();  // the old engine's device memory goes before the new one's is taken
     engine = std::make_unique<Engine>(engine_config(s0), MaterialTable(materials), kept_specs);
@@ -622,7 +611,6 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       system_of[k] = new_index[s];
     }
     specs = std::move(kept_specs);
-    system_size = std::move(kept_size);
     make_reads();
     if (stats) ++stats->repacks;
   };
@@ -714,7 +702,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     if (may_repack && active > 0) {
       long running = 0;
       for (std::size_t k = 0; k < S; ++k)
-        if (has_system(k) && m[k].active) running += system_size[system_of[k]];
+        if (has_system(k) && m[k].active) running += static_cast<long>(specs[system_of[k]].particles.size());
       if (running < repack_below * static_cast<double>(b->state().size())) repack();
     }
     if (hooks.after_step) hooks.after_step(*b, n_phase_a + b->step_count(), t_phase_a + b->time(), save);

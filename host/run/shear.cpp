@@ -24,6 +24,14 @@ ForceScheme force_scheme_of(const std::string& name) {
   throw std::invalid_argument("numerics.force_scheme: \"" + name + "\" is not one of automatic, gather, pair-once");
 }
 
+EngineConfig engine_config(const ShearCase& c) {
+  EngineConfig cfg;
+  cfg.dt = c.dt;
+  cfg.skin = c.skin_d * c.bed.d;
+  cfg.force_scheme = c.force_scheme;
+  return cfg;
+}
+
 ShearCase read_shear_case(CaseReader& r) {
   ShearCase c;
   c.name = r.string("run", "name", "shear");
@@ -60,7 +68,8 @@ ShearCase read_shear_case(CaseReader& r) {
   c.wall_max_speed = r.number("shear", "wall_max_speed", 0.2, "m/s", Range::nonnegative());
   c.dt_fraction = r.number("numerics", "dt_fraction", 0.2, "T_R", Range::open_closed(0, 0.3));
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
-  c.force_scheme = r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once"});
+  c.force_scheme =
+      force_scheme_of(r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once"}));
   c.slab_d = r.number("numerics", "slab", 1.0, "d", Range::closed(0.05, 100));
   c.bulk_margin_d = r.number("numerics", "bulk_margin", 3.0, "d", Range::nonnegative());
   c.files = read_output_options(r);
@@ -307,11 +316,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   // A restart continues with the checkpoint's particles (the pour above is then only the box).
   std::optional<Checkpoint> restart = files.take_restart();
   if (restart) cell.spec.particles = particles_of(restart->engine, 0);
-  EngineConfig cfg;
-  cfg.dt = c.dt;
-  cfg.skin = c.skin_d * d;
-  cfg.force_scheme = force_scheme_of(c.force_scheme);
-  Engine engine(cfg, MaterialTable({c.material}), {cell.spec});
+  Engine engine(engine_config(c), MaterialTable({c.material}), {cell.spec});
   ServoWallTerm* servo = nullptr;
   Controller ctl;
   if (restart) {

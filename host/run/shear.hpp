@@ -38,7 +38,7 @@ struct ShearCase {
   double skin_d = 0.1;
   // numerics.force_scheme: "automatic" (gather), "gather" or "pair-once" (kernels/contact_forces.hpp:
   // the same trajectory, a different speed)
-  std::string force_scheme = "automatic";
+  ForceScheme force_scheme = ForceScheme::automatic;
   double slab_d = 1.0;        // profile slab height, d
   double bulk_margin_d = 3.0; // bulk region: this far from either wall, d
   OutputOptions files;        // [output]: snapshots, checkpoints; restart and stop time from the CLI
@@ -51,6 +51,10 @@ ShearCase read_shear_case(CaseReader& r);
 
 // numerics.force_scheme's names (as read_shear_case allows them) to the engine's scheme.
 ForceScheme force_scheme_of(const std::string& name);
+
+// The engine settings of a shear cell (time step, skin, force scheme): one for run_shear and
+// for the intruder phases, so that a case runs with the same engine in both.
+EngineConfig engine_config(const ShearCase& c);
 
 // The cell before any step: bottom wall (FROZEN, centre plane z = 0), a loose pour of bed
 // spheres, and the top wall (RIGID) above it, plus what the servo needs to know.
