@@ -123,19 +123,76 @@ void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n) {
   Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
 }
 
+// The pair-once scheme's pair pass: each pair from its owner's side, the law as the gather
+// kernel runs it (overlap first, Sync and Advance fixed at compile time).
+template <bool Sync, bool Advance>
+struct PairOncePairs {
+  PairLaw law;
+  SlotView offset, owned, mirror;
+  IndexView idx;
+  Vec3View hist;
+  ByteView mobility;
+  PairBuffer::RecordView out;
+
+  KOKKOS_FORCEINLINE_FUNCTION void put(slot_t k, int at, const Vec3& a) const {
+    out(k, at) = a.x;
+    out(k, at + 1) = a.y;
+    out(k, at + 2) = a.z;
+  }
+  KOKKOS_FORCEINLINE_FUNCTION void clear(slot_t k) const {
+    for (int c = 0; c < PairBuffer::kWidth; ++c) out(k, c) = 0.0;
+  }
+
+  KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
+    const Side a = law.side(i);
+    const slot_t end = offset(i + 1);
+    for (slot_t k = owned(i); k < end; ++k) {
+      const index_t j = idx(k);
+      const std::uint8_t mob_j = mobility(j);
+      if (a.mob != MOBILE && mob_j != MOBILE) {  // wall against wall: no contact law
+        clear(k);
+        continue;
+      }
+      PairKinematics kin;
+      law.geometry(a, j, kin);
+      double r2;
+      if (!PairLaw::overlaps(kin, r2)) {
+        clear(k);
+        // Both springs become +0.0, as each side's own evaluation leaves them; a pair apart
+        // for more than a step has them so already (the mirror is the negative of this spring,
+        // and 0 - (+0.0) is +0.0), and then the scattered write to the mirror is skipped.
+        if (Advance && !is_positive_zero(load(hist, k))) {
+          store(hist, k, Vec3());
+          store(hist, mirror(k), Vec3());
+        }
+        continue;
+      }
+      Vec3 spring = load(hist, k);
+      const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring, Sync, Advance);
+      if (Advance) {
+        store(hist, k, spring);
+        store(hist, mirror(k), Vec3() - spring);  // 0 - s: +0.0 where s is a zero, as j's own update
+      }
+      put(k, PairBuffer::kForce, pf.force);
+      put(k, PairBuffer::kTorqueJ, pf.torque_j);
+      put(k, PairBuffer::kTorqueI, pf.torque);
+    }
+  }
+};
+
+template <bool Sync, bool Advance>
+void pair_once_pairs(const PairOncePairs<Sync, Advance>& kernel, index_t n) {
+  Kokkos::parallel_for("segforce::compute_forces::pairs", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
+}
+
 }  // namespace
 
 void PairBuffer::reserve(slot_t slots) {
-  if (static_cast<slot_t>(touching.extent(0)) >= slots) return;
-  force = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::force"), slots);
-  torque_i = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::torque_i"), slots);
-  torque_j = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::torque_j"), slots);
-  touching = ByteView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::touching"), slots);
+  if (static_cast<slot_t>(record.extent(0)) >= slots) return;
+  record = RecordView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::record"), slots);
 }
 
-std::size_t PairBuffer::bytes() const {
-  return touching.extent(0) * (9 * sizeof(double) + sizeof(std::uint8_t));
-}
+std::size_t PairBuffer::bytes() const { return record.extent(0) * kWidth * sizeof(double); }
 
 void compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                     const ControlView& control, const ForceParams& params, bool advance_springs,
@@ -156,8 +213,8 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
   auto hist = list.xi;
   const bool advance = advance_springs;
 
+  const index_t n = state.size();
   if (pairs == nullptr) {
-    const index_t n = state.size();
     if (params.synchronised && advance)
       gather_forces(GatherForces<true, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
     else if (params.synchronised)
@@ -172,49 +229,31 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
   // Pair-once: 1. each pair from its owner (the lower gid: a suffix of its slots), into the slot; the partner's
   // spring is the exact negative of the owner's, as its own evaluation would leave it (zeros
   // stay +0.0: both sides' updates only ever give +0.0 for a zero component).
+  if (params.synchronised && advance)
+    pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->record}, n);
+  else if (params.synchronised)
+    pair_once_pairs(PairOncePairs<true, false>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->record}, n);
+  else if (advance)
+    pair_once_pairs(PairOncePairs<false, true>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->record}, n);
+  else
+    pair_once_pairs(PairOncePairs<false, false>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->record}, n);
   auto mirror = list.mirror;
   auto owned = list.owned;
-  auto pf_force = pairs->force;
-  auto pf_ti = pairs->torque_i;
-  auto pf_tj = pairs->torque_j;
-  auto touching = pairs->touching;
-  Kokkos::parallel_for(
-      "segforce::compute_forces::pairs", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
-        const Side a = law.side(i);
-        for (slot_t k = owned(i); k < offset(i + 1); ++k) {
-          const index_t j = idx(k);
-          if (a.mob != MOBILE && mobility(j) != MOBILE) {
-            touching(k) = 0;
-            continue;
-          }
-          Vec3 spring = load(hist, k);
-          const PairForce pf = law(a, j, spring);
-          if (advance) {
-            store(hist, k, spring);
-            store(hist, mirror(k), Vec3() - spring);  // 0 - s: +0.0 where s is a zero, as j's own update
-          }
-          touching(k) = pf.touching ? 1 : 0;
-          store(pf_force, k, pf.force);
-          store(pf_ti, k, pf.torque);
-          store(pf_tj, k, pf.torque_j);
-        }
-      });
+  auto rec = pairs->record;
   // 2. every particle gathers in its slot order (the gather scheme's order): +F of its own
-  // pairs, -F of its partners' (a + (-b) is a - b exactly).
+  // pairs, -F of its partners' (a + (-b) is a - b exactly), every slot (a pair apart adds +0.0).
   Kokkos::parallel_for(
-      "segforce::compute_forces::gather", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
+      "segforce::compute_forces::gather", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
         Vec3 force, torque;
         const slot_t split = owned(i);
         for (slot_t k = offset(i); k < split; ++k) {  // partners of lower gid: their pairs
           const slot_t m = mirror(k);
-          if (!touching(m)) continue;
-          force -= load(pf_force, m);
-          torque += load(pf_tj, m);
+          force -= Vec3(rec(m, PairBuffer::kForce), rec(m, PairBuffer::kForce + 1), rec(m, PairBuffer::kForce + 2));
+          torque += Vec3(rec(m, PairBuffer::kTorqueJ), rec(m, PairBuffer::kTorqueJ + 1), rec(m, PairBuffer::kTorqueJ + 2));
         }
         for (slot_t k = split; k < offset(i + 1); ++k) {  // its own pairs
-          if (!touching(k)) continue;
-          force += load(pf_force, k);
-          torque += load(pf_ti, k);
+          force += Vec3(rec(k, PairBuffer::kForce), rec(k, PairBuffer::kForce + 1), rec(k, PairBuffer::kForce + 2));
+          torque += Vec3(rec(k, PairBuffer::kTorqueI), rec(k, PairBuffer::kTorqueI + 1), rec(k, PairBuffer::kTorqueI + 2));
         }
         if (mobility(i) == MOBILE) add_body_forces(force, control(sys(i)), mass(i), load(x, i), load(v, i), flags(i));
         store(f, i, force);

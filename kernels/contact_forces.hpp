@@ -9,7 +9,7 @@
 // +F from the pairs it owns and -F from the mirror slots of the others, in the same slot order:
 // the same sums of the same numbers, so both schemes give bitwise the same forces and springs
 // (tests/test_determinism.cpp, ForceSchemes.PairOnceEqualsGatherBitwise), and pair-once does
-// half the contact-law work for ~100 bytes more per neighbour slot. Measured on the 2-core
+// half the contact-law work for 72 bytes more per neighbour slot. Measured on the 2-core
 // development VM (bench/RESULTS.md, "Force schemes"), pair-once was not faster: its pair pass
 // for half the pairs took as long as the gather scheme's pass over all of them (the scattered
 // per-slot stores and the mirror writes), and its gather pass came on top. So `automatic` is
@@ -25,12 +25,17 @@ namespace segforce {
 enum class ForceScheme { automatic, gather, pair_once };
 
 // Per-slot results of the pair-once scheme, written for the slots a particle owns (partner
-// gid above its own), read through NeighborList::mirror for the others.
+// gid above its own), read through NeighborList::mirror for the others. One record of 9
+// doubles per slot, laid out row by row on every backend, so that the gather's read of a
+// partner's slot touches one or two cache lines: [0..2] the force on the owner (N), [3..5] the
+// torque on the partner, [6..8] the torque on the owner (N m). A pair that does not touch has
+// an all-(+0.0) record, so that the gather adds every slot without a branch: a sum that starts
+// at +0.0 never becomes -0.0 (x + (-x) rounds to +0.0), so adding +0.0 changes none of its
+// bits, and the sums equal the gather scheme's, which skips those slots.
 struct PairBuffer {
-  Vec3View force;     // on the owner, N
-  Vec3View torque_i;  // on the owner, N m
-  Vec3View torque_j;  // on the partner, N m
-  ByteView touching;  // 1: the pair touches (0: no contribution, as a skipped slot)
+  static constexpr int kForce = 0, kTorqueJ = 3, kTorqueI = 6, kWidth = 9;
+  using RecordView = Kokkos::View<double* [kWidth], Kokkos::LayoutRight, MemSpace>;
+  RecordView record;
   // Sizes the buffer for `slots` slots (keeps it when large enough).
   void reserve(slot_t slots);
   std::size_t bytes() const;

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 
 namespace segforce {
 
@@ -90,6 +91,15 @@ KOKKOS_INLINE_FUNCTION Vec3 cross(const Vec3& a, const Vec3& b) {
 }
 KOKKOS_INLINE_FUNCTION double norm2(const Vec3& a) { return dot(a, a); }
 KOKKOS_INLINE_FUNCTION double norm(const Vec3& a) { return math::sqrt(norm2(a)); }
+
+// True when every component is +0.0 (bit pattern all zero; -0.0 is not).
+KOKKOS_INLINE_FUNCTION bool is_positive_zero(const Vec3& a) {
+  std::uint64_t bits[3];
+  std::memcpy(&bits[0], &a.x, sizeof(double));
+  std::memcpy(&bits[1], &a.y, sizeof(double));
+  std::memcpy(&bits[2], &a.z, sizeof(double));
+  return (bits[0] | bits[1] | bits[2]) == 0;
+}
 
 template <class V>
 KOKKOS_INLINE_FUNCTION Vec3 load(const V& v, index_t i) {
