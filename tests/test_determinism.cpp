@@ -243,6 +243,14 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
   for (int chunk = 0; chunk < 3; ++chunk) {
     gather.run(500);
     once.run(500);
+    // The diagnostics read both sides' springs (the elastic energy): pair-once must keep the
+    // partner's slot of each pair current, as gather does.
+    const std::vector<Diagnostics> da = gather.diagnostics(), db = once.diagnostics();
+    ASSERT_EQ(da.size(), db.size());
+    for (std::size_t s = 0; s < da.size(); ++s) {
+      EXPECT_EQ(std::memcmp(&da[s].elastic, &db[s].elastic, sizeof(double)), 0) << "system " << s;
+      EXPECT_EQ(da[s].contacts, db[s].contacts) << "system " << s;
+    }
     const EngineState a = gather.save(), b = once.save();
     ASSERT_TRUE(test::same_bits(a, b)) << "after " << gather.step_count() << " steps";
     EXPECT_GT(a.springs.size() / 3, 20u) << "too few contacts with history";
