@@ -526,7 +526,7 @@ int main(int argc, char** argv) {
   app.add_option("--write-data", data_path, "write system 0 after settling as a LIGGGHTS read_data file");
   app.add_option("--read-data", read_path, "start from this data file instead of settling (one system; --n unused)");
   std::string scheme = "auto";
-  app.add_option("--scheme", scheme, "contact-force scheme: auto (= gather), gather, pair-once")
+  app.add_option("--scheme", scheme, "contact-force scheme: auto (pair-once on CPUs, gather on GPUs), gather, pair-once")
       ->check(CLI::IsMember({"auto", "gather", "pair-once"}))
       ->capture_default_str();
   app.add_flag("--no-phases", no_phases, "skip the second, phase-timed pass");

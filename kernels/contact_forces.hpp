@@ -9,12 +9,12 @@
 // +F from the pairs it owns and -F from the mirror slots of the others, in the same slot order:
 // the same sums of the same numbers, so both schemes give bitwise the same forces and springs
 // (tests/test_determinism.cpp, ForceSchemes.PairOnceEqualsGatherBitwise), and pair-once does
-// half the contact-law work for 72 bytes more per neighbour slot. Measured on the 2-core
-// development VM (bench/RESULTS.md, "Force schemes"), pair-once was not faster: its pair pass
-// for half the pairs took as long as the gather scheme's pass over all of them (the scattered
-// per-slot stores and the mirror writes), and its gather pass came on top. So `automatic` is
-// gather on every backend; pair-once stays selectable (EngineConfig::force_scheme,
-// segforce_bench --scheme) for machines where the contact law dominates more.
+// half the contact-law work for 72 bytes more per neighbour slot. On the 2-core development VM
+// (bench/RESULTS.md, "Force schemes"), one thread, 10^4 spheres, pair-once runs ~1.4x as fast
+// as gather since its pair pass runs the law as the gather kernel does (overlap first, compile
+// time flags) and its gather pass adds every slot without a branch. So `automatic` is
+// pair-once where the kernels run on the host (OpenMP, Serial) and gather on GPUs, where
+// pair-once is not measured yet (default_force_scheme()).
 #include "kernels/hertz_mindlin.hpp"
 #include "kernels/neighbors.hpp"
 
@@ -23,6 +23,13 @@
 namespace segforce {
 
 enum class ForceScheme { automatic, gather, pair_once };
+
+// What `automatic` means with this build's execution space: pair_once on host backends, gather
+// on device backends.
+inline ForceScheme default_force_scheme() {
+  return Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible ? ForceScheme::pair_once
+                                                                             : ForceScheme::gather;
+}
 
 // Per-slot results of the pair-once scheme, written for the slots a particle owns (partner
 // gid above its own), read through NeighborList::mirror for the others. One record of 9

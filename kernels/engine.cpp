@@ -37,7 +37,9 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   force_params_.materials = materials;
   force_params_.dt = config_.dt;
   force_params_.synchronised = config_.synchronised;
-  pair_once_ = config_.force_scheme == ForceScheme::pair_once;  // automatic: gather (contact_forces.hpp)
+  const ForceScheme scheme =
+      config_.force_scheme == ForceScheme::automatic ? default_force_scheme() : config_.force_scheme;
+  pair_once_ = scheme == ForceScheme::pair_once;
 
   const index_t S = static_cast<index_t>(systems.size());
   index_t n = 0;

@@ -21,8 +21,8 @@ struct EngineConfig {
   bool synchronised = true;  // Vyas et al. 2025 velocity split (see hertz_mindlin.hpp)
   double large_ratio = 1.6;  // a particle is "large" above large_ratio x its system's median radius
   double overlap_warn = 0.01, overlap_stop = 0.05;  // max overlap / radius thresholds
-  // Contact-force scheme (contact_forces.hpp): automatic is gather (measured faster here on
-  // CPUs; GPUs not measured yet). Both schemes give the same trajectory.
+  // Contact-force scheme (contact_forces.hpp): automatic is default_force_scheme() (pair-once
+  // on CPUs, gather on GPUs). Both schemes give the same trajectory.
   ForceScheme force_scheme = ForceScheme::automatic;
 };
 

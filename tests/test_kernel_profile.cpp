@@ -18,6 +18,7 @@ namespace {
 TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
   EngineConfig cfg;
   cfg.dt = 5e-6;  // the falling spheres (up to 0.5 m/s) cross half the skin in ~100 steps
+  cfg.force_scheme = ForceScheme::gather;  // one kernel per step, named segforce::compute_forces
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
   Engine e(cfg, mats, {test::random_pile(6, 5, 3, 1.15, 0.1, 3, 8)});
   e.run(5);  // set-up launches outside the profile
