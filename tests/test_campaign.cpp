@@ -417,6 +417,32 @@ TEST(CampaignRun, ResumeSkipsFinishedAndRedoesCutOff) {
 
 // The command line on a reduced campaign: campaign -> table -> fit (runs; six noisy points fit or
 // say why not), phase, predict, and the figure script when python3 with h5py and matplotlib is there.
+// `segforce --profile campaign ...`: the per-kernel table comes after the campaign's own output,
+// with the contact-force kernels and the two phases' regions, each entered once for a one-member
+// campaign. Reference: the program's structure (one batch: phase A once, phase B once).
+TEST(CampaignEndToEnd, ProfileFlagReportsKernelsAndBothPhases) {
+  const fs::path dir = fresh_dir("cli_profile");
+  const std::string text = "[campaign]\nname = \"prof\"\noutput = \"" + (dir / "prof.h5").string() +
+                           "\"\n[[sweep]]\nlabel = \"one\"\nR = [2]\n" + std::string(kTinyBase);
+  const fs::path file = dir / "prof.toml";
+  std::ofstream(file) << text;
+  std::string out;
+  ASSERT_EQ(shell(std::string(SEGFORCE_EXE) + " --profile campaign " + file.string() + " -q", &out), 0) << out;
+  const std::size_t table = out.find("profile (fenced; ");
+  ASSERT_NE(table, std::string::npos) << out;
+  EXPECT_LT(out.find("phase B (intruders): 1 systems"), table) << out;
+  EXPECT_NE(out.find("segforce::compute_forces", table), std::string::npos) << out;
+  for (const char* region : {"region segforce::shear_beds (phase A)", "region segforce::measure_intruders (phase B)"}) {
+    const std::size_t at = out.find(region, table);
+    ASSERT_NE(at, std::string::npos) << region << "\n" << out;
+    std::istringstream row(out.substr(at + std::string(region).size()));
+    long count = 0;
+    row >> count;
+    EXPECT_EQ(count, 1) << region << "\n" << out;
+  }
+  EXPECT_EQ(segforce::read_results_table((dir / "prof.h5").string()).count(segforce::kMemberFinished), 1u);
+}
+
 TEST(CampaignEndToEnd, CommandLineCampaignFitPhaseAndFigures) {
   const fs::path dir = fresh_dir("cli");
   const std::string text = "[campaign]\nname = \"e2e\"\noutput = \"" + (dir / "e2e.h5").string() +

@@ -21,6 +21,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -125,17 +127,19 @@ PhaseBRun run_members(const std::vector<IntruderCase>& cs, const ShearedBed& bed
   return out;
 }
 
+IntruderCase repack_member(double measure, double density_ratio, double size_ratio, double repack) {
+  CaseReader reader = CaseReader::from_string(
+      "[run]\nsettle_time = 0.1\nshear_time = 0.1\nprogress = false\n"
+      "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\n"
+      "[intruder]\nsettle_in_time = 0.005\nmin_time = 0\ntarget_rel_error = 0\nmeasure_time = " +
+          std::to_string(measure) + "\ndensity_ratio = " + std::to_string(density_ratio) +
+          "\nsize_ratio = " + std::to_string(size_ratio) + "\nrepack_below = " + std::to_string(repack) + "\n",
+      "repack");
+  return read_intruder_case(reader);
+}
+
 TEST(IntruderBatch, RepackingFinishedMembersAwayChangesNoResultBitwise) {
-  const auto member = [](double measure, double density_ratio, double size_ratio, double repack) {
-    CaseReader reader = CaseReader::from_string(
-        "[run]\nsettle_time = 0.1\nshear_time = 0.1\nprogress = false\n"
-        "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\n"
-        "[intruder]\nsettle_in_time = 0.005\nmin_time = 0\ntarget_rel_error = 0\nmeasure_time = " +
-            std::to_string(measure) + "\ndensity_ratio = " + std::to_string(density_ratio) +
-            "\nsize_ratio = " + std::to_string(size_ratio) + "\nrepack_below = " + std::to_string(repack) + "\n",
-        "repack");
-    return read_intruder_case(reader);
-  };
+  const auto member = repack_member;
   const IntruderCase base = member(0.01, 1, 2, 0);
   Progress progress_a(1, 0, false);
   const std::vector<ShearedBed> bed = shear_beds({base.shear}, progress_a);
@@ -174,6 +178,41 @@ TEST(IntruderBatch, RepackingFinishedMembersAwayChangesNoResultBitwise) {
     EXPECT_EQ(sa.lag_intruder, sb.lag_intruder);
     EXPECT_EQ(sa.lag_bed, sb.lag_bed);
   }
+}
+
+// PhaseBStats::particle_steps (the campaign log's phase-B rate divides it by the wall time) must
+// count the spheres the engine really stepped. Reference: each member run alone, whose engine
+// holds its one system: n_k = particle_steps / steps must be a whole number of spheres, and it
+// finishes after steps_k. Three together without repacks step n_0 + n_1 + n_2 spheres every step
+// until the last finishes; with a repack after each finish, member k's spheres are stepped for
+// steps_k steps only.
+TEST(IntruderBatch, PhaseBCountsTheParticleStepsItsEngineRan) {
+  Progress progress_a(1, 0, false);
+  const std::vector<ShearedBed> bed = shear_beds({repack_member(0.01, 1, 2, 0).shear}, progress_a);
+  ASSERT_TRUE(bed[0].error.empty()) << bed[0].error;
+  const double measure[3] = {0.02, 0.01, 0.015}, rho[3] = {1, 2, 1.5}, size[3] = {2, 1.5, 1};
+  std::vector<IntruderCase> never, always;
+  double n[3];
+  long steps[3];
+  for (int k = 0; k < 3; ++k) {
+    never.push_back(repack_member(measure[k], rho[k], size[k], 0));
+    always.push_back(repack_member(measure[k], rho[k], size[k], 1));
+    const PhaseBRun alone = run_members({never.back()}, bed[0]);
+    ASSERT_TRUE(alone.results[0].error.empty()) << alone.results[0].error;
+    ASSERT_GT(alone.stats.steps, 0);
+    steps[k] = alone.stats.steps;
+    n[k] = alone.stats.particle_steps / static_cast<double>(steps[k]);
+    EXPECT_EQ(n[k], std::floor(n[k])) << "member " << k << ": not a whole number of spheres";
+    EXPECT_GT(n[k], 200) << "member " << k;
+  }
+  EXPECT_LT(steps[1], steps[2]);
+  EXPECT_LT(steps[2], steps[0]);
+  const PhaseBRun a = run_members(never, bed[0]);
+  EXPECT_EQ(a.stats.steps, steps[0]);
+  EXPECT_EQ(a.stats.particle_steps, (n[0] + n[1] + n[2]) * static_cast<double>(steps[0]));
+  const PhaseBRun b = run_members(always, bed[0]);
+  EXPECT_EQ(b.stats.repacks, 2);
+  EXPECT_EQ(b.stats.particle_steps, n[0] * steps[0] + n[1] * steps[1] + n[2] * steps[2]);
 }
 
 }  // namespace
