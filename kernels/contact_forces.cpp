@@ -132,7 +132,8 @@ struct PairOncePairs {
   IndexView idx;
   Vec3View hist;
   ByteView mobility;
-  PairBuffer::RecordView out;
+  PairBuffer::SharedView out;
+  PairBuffer::OwnView out_own;
 
   KOKKOS_FORCEINLINE_FUNCTION void put(slot_t k, int at, const Vec3& a) const {
     out(k, at) = a.x;
@@ -140,7 +141,8 @@ struct PairOncePairs {
     out(k, at + 2) = a.z;
   }
   KOKKOS_FORCEINLINE_FUNCTION void clear(slot_t k) const {
-    for (int c = 0; c < PairBuffer::kWidth; ++c) out(k, c) = 0.0;
+    for (int c = 0; c < PairBuffer::kSharedWidth; ++c) out(k, c) = 0.0;
+    for (int c = 0; c < 3; ++c) out_own(k, c) = 0.0;
   }
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
@@ -175,7 +177,9 @@ struct PairOncePairs {
       }
       put(k, PairBuffer::kForce, pf.force);
       put(k, PairBuffer::kTorqueJ, pf.torque_j);
-      put(k, PairBuffer::kTorqueI, pf.torque);
+      out_own(k, 0) = pf.torque.x;
+      out_own(k, 1) = pf.torque.y;
+      out_own(k, 2) = pf.torque.z;
     }
   }
 };
@@ -188,11 +192,12 @@ void pair_once_pairs(const PairOncePairs<Sync, Advance>& kernel, index_t n) {
 }  // namespace
 
 void PairBuffer::reserve(slot_t slots) {
-  if (static_cast<slot_t>(record.extent(0)) >= slots) return;
-  record = RecordView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::record"), slots);
+  if (static_cast<slot_t>(shared.extent(0)) >= slots) return;
+  shared = SharedView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::shared"), slots);
+  own = OwnView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::own"), slots);
 }
 
-std::size_t PairBuffer::bytes() const { return record.extent(0) * kWidth * sizeof(double); }
+std::size_t PairBuffer::bytes() const { return shared.extent(0) * (kSharedWidth + 3) * sizeof(double); }
 
 void compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                     const ControlView& control, const ForceParams& params, bool advance_springs,
@@ -230,16 +235,17 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
   // spring is the exact negative of the owner's, as its own evaluation would leave it (zeros
   // stay +0.0: both sides' updates only ever give +0.0 for a zero component).
   if (params.synchronised && advance)
-    pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->record}, n);
+    pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->shared, pairs->own}, n);
   else if (params.synchronised)
-    pair_once_pairs(PairOncePairs<true, false>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->record}, n);
+    pair_once_pairs(PairOncePairs<true, false>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->shared, pairs->own}, n);
   else if (advance)
-    pair_once_pairs(PairOncePairs<false, true>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->record}, n);
+    pair_once_pairs(PairOncePairs<false, true>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->shared, pairs->own}, n);
   else
-    pair_once_pairs(PairOncePairs<false, false>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->record}, n);
+    pair_once_pairs(PairOncePairs<false, false>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->shared, pairs->own}, n);
   auto mirror = list.mirror;
   auto owned = list.owned;
-  auto rec = pairs->record;
+  auto rec = pairs->shared;
+  auto own = pairs->own;
   // 2. every particle gathers in its slot order (the gather scheme's order): +F of its own
   // pairs, -F of its partners' (a + (-b) is a - b exactly), every slot (a pair apart adds +0.0).
   Kokkos::parallel_for(
@@ -253,7 +259,7 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
         }
         for (slot_t k = split; k < offset(i + 1); ++k) {  // its own pairs
           force += Vec3(rec(k, PairBuffer::kForce), rec(k, PairBuffer::kForce + 1), rec(k, PairBuffer::kForce + 2));
-          torque += Vec3(rec(k, PairBuffer::kTorqueI), rec(k, PairBuffer::kTorqueI + 1), rec(k, PairBuffer::kTorqueI + 2));
+          torque += Vec3(own(k, 0), own(k, 1), own(k, 2));
         }
         if (mobility(i) == MOBILE) add_body_forces(force, control(sys(i)), mass(i), load(x, i), load(v, i), flags(i));
         store(f, i, force);

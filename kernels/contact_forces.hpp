@@ -32,17 +32,20 @@ inline ForceScheme default_force_scheme() {
 }
 
 // Per-slot results of the pair-once scheme, written for the slots a particle owns (partner
-// gid above its own), read through NeighborList::mirror for the others. One record of 9
-// doubles per slot, laid out row by row on every backend, so that the gather's read of a
-// partner's slot touches one or two cache lines: [0..2] the force on the owner (N), [3..5] the
-// torque on the partner, [6..8] the torque on the owner (N m). A pair that does not touch has
-// an all-(+0.0) record, so that the gather adds every slot without a branch: a sum that starts
-// at +0.0 never becomes -0.0 (x + (-x) rounds to +0.0), so adding +0.0 changes none of its
-// bits, and the sums equal the gather scheme's, which skips those slots.
+// gid above its own), read through NeighborList::mirror for the others. Two rows per slot, laid
+// out row by row on every backend: `shared` (6 doubles: the force on the owner, N, and the torque
+// on the partner, N m), all the gather reads of a partner's slot, so that the read touches one
+// cache line or two; `own` (3 doubles: the torque on the owner), read by the owner in slot
+// order. A pair that does not touch has all-(+0.0) rows, so that the gather adds every slot
+// without a branch: a sum that starts at +0.0 never becomes -0.0 (x + (-x) rounds to +0.0), so
+// adding +0.0 changes none of its bits, and the sums equal the gather scheme's, which skips
+// those slots.
 struct PairBuffer {
-  static constexpr int kForce = 0, kTorqueJ = 3, kTorqueI = 6, kWidth = 9;
-  using RecordView = Kokkos::View<double* [kWidth], Kokkos::LayoutRight, MemSpace>;
-  RecordView record;
+  static constexpr int kForce = 0, kTorqueJ = 3, kSharedWidth = 6;
+  using SharedView = Kokkos::View<double* [kSharedWidth], Kokkos::LayoutRight, MemSpace>;
+  using OwnView = Kokkos::View<double* [3], Kokkos::LayoutRight, MemSpace>;
+  SharedView shared;
+  OwnView own;
   // Sizes the buffer for `slots` slots (keeps it when large enough).
   void reserve(slot_t slots);
   std::size_t bytes() const;
