@@ -42,6 +42,13 @@ for r in $(seq 1 "$REPEAT"); do
   (cd "$OUT" && "$LIGGGHTS" -in "$ROOT/bench/liggghts/in.packing" -var data "$DATA" -var warmup "$WARMUP" \
      -var steps "$STEPS" -log "$OUT/liggghts_r$r.log" -screen none -nocite)
   grep "^Loop time" "$OUT/liggghts_r$r.log" | tail -1
+  if command -v mpirun >/dev/null; then  # the same number of cores as segforce's 2 threads
+    echo "== LIGGGHTS, 2 MPI ranks, run $r  (load $(cut -d' ' -f1-3 /proc/loadavg))"
+    (cd "$OUT" && mpirun --allow-run-as-root --oversubscribe -np 2 "$LIGGGHTS" -in "$ROOT/bench/liggghts/in.packing" \
+       -var data "$DATA" -var warmup "$WARMUP" -var steps "$STEPS" -log "$OUT/liggghts2_r$r.log" -screen none -nocite \
+       >"$OUT/liggghts2_r$r.out" 2>&1) || echo "   (mpirun failed: $OUT/liggghts2_r$r.out)"
+    grep "^Loop time" "$OUT/liggghts2_r$r.log" 2>/dev/null | tail -1 || true
+  fi
 done
 
 python3 - "$OUT" "$REPEAT" "$STEPS" <<'PY'
@@ -51,12 +58,16 @@ best = {}
 for t in (1, 2):
     recs = [json.load(open(f)) for f in glob.glob(f"{out}/segforce_t{t}_r*.json")]
     best[t] = max(recs, key=lambda j: j["particle_steps_per_s"])
-lig = []
-for f in glob.glob(f"{out}/liggghts_r*.log"):
-    loops = re.findall(r"Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms", open(f).read())
-    if loops:
-        t, p, n, a = loops[-1]
-        lig.append(int(a) * int(n) / float(t))
+def rates(pattern):
+    r = []
+    for f in glob.glob(f"{out}/{pattern}"):
+        loops = re.findall(r"Loop time of (\S+) on (\d+) procs for (\d+) steps with (\d+) atoms", open(f).read())
+        if loops:
+            t, p, n, a = loops[-1]
+            r.append(int(a) * int(n) / float(t))
+    return r
+lig = rates("liggghts_r*.log")
+lig2 = rates("liggghts2_r*.log")
 mem = None
 for f in glob.glob(f"{out}/liggghts_r*.log"):
     m = re.findall(r"Memory usage per processor = (\S+) Mbytes", open(f).read())
@@ -66,12 +77,19 @@ b1 = best[1]
 print(f"\nN = {b1['n_total']} spheres ({b1['n_mobile_per_system']} mobile + {b1['n_floor_per_system']} floor), "
       f"{b1['contacts_per_particle']:.2f} contacts/particle, phi {b1['phi_bulk']:.3f}, {steps} steps, best of {repeat}")
 print(f"{'code':<10} {'threads':>7} {'particle-steps/s':>17} {'B/particle':>11} {'vs LIGGGHTS':>12}")
+L2 = max(lig2) if lig2 else None
+print("(vs LIGGGHTS: against LIGGGHTS on as many cores: 1 process, or 2 MPI ranks where mpirun ran)")
 for t in (1, 2):
     j = best[t]
+    ref = L if t == 1 else L2
+    ratio = j['particle_steps_per_s'] / ref if ref else float('nan')
     print(f"{'segforce':<10} {t:>7} {j['particle_steps_per_s']:>17.4g} {j['bytes_per_particle']:>11.0f} "
-          f"{j['particle_steps_per_s'] / L:>12.2f}")
+          f"{ratio:>12.2f}")
 print(f"{'LIGGGHTS':<10} {1:>7} {L:>17.4g} {mem if mem else float('nan'):>11.0f} {1.0:>12.2f}")
+if L2:
+    print(f"{'LIGGGHTS':<10} {2:>7} {L2:>17.4g} {'':>11} {1.0:>12.2f}")
 json.dump({"segforce": {str(t): best[t] for t in best}, "liggghts_particle_steps_per_s": L,
-           "liggghts_all": lig, "liggghts_bytes_per_particle_total_process": mem},
+           "liggghts_all": lig, "liggghts_2_ranks_particle_steps_per_s": L2, "liggghts_2_ranks_all": lig2,
+           "liggghts_bytes_per_particle_total_process": mem},
           open(f"{out}/summary.json", "w"), indent=2)
 PY
