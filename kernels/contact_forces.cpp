@@ -34,7 +34,6 @@ struct PairLaw {
   GeometryView geom;
   MaterialTable mats;
   double dt;
-  bool sync, advance;
 
   KOKKOS_INLINE_FUNCTION Side side(index_t i) const {
     const index_t s = sys(i);
@@ -53,8 +52,8 @@ struct PairLaw {
     r2 = norm2(kin.dx);
     return r2 < rsum * rsum;
   }
-  // The law for a touching pair whose geometry() is in kin; with compile-time sync/advance
-  // where the caller has them (GatherForces), with the runtime ones otherwise.
+  // The law for a touching pair whose geometry() is in kin; sync/advance are the kernels'
+  // compile-time flags.
   KOKKOS_FORCEINLINE_FUNCTION PairForce touching(const Side& a, index_t j, PairKinematics& kin, double r2,
                                                  std::uint8_t mob_j, Vec3& spring, bool sync_, bool advance_) const {
     kin.vr = a.v - load(v, j);
@@ -62,20 +61,6 @@ struct PairLaw {
     kin.wj = load(w, j);
     kin.meff = pair_mass(a.m, mass(j), a.mob, mob_j);
     return hertz_mindlin_touching(mats.pair[a.mat][material(j)], kin, r2, spring, dt, sync_, advance_);
-  }
-  KOKKOS_FORCEINLINE_FUNCTION PairForce touching(const Side& a, index_t j, PairKinematics& kin, double r2,
-                                                 std::uint8_t mob_j, Vec3& spring) const {
-    return touching(a, j, kin, r2, mob_j, spring, sync, advance);
-  }
-  KOKKOS_INLINE_FUNCTION PairForce operator()(const Side& a, index_t j, Vec3& spring) const {
-    PairKinematics kin;
-    geometry(a, j, kin);
-    double r2;
-    if (!overlaps(kin, r2)) {
-      spring = Vec3();
-      return PairForce();
-    }
-    return touching(a, j, kin, r2, mobility(j), spring);
   }
 };
 
@@ -184,6 +169,13 @@ struct PairOncePairs {
   }
 };
 
+// Three doubles of a row from `at` (by value: a static constexpr member bound to a reference
+// would need a definition in device code).
+template <class V>
+KOKKOS_INLINE_FUNCTION Vec3 row3(const V& v, slot_t k, int at) {
+  return Vec3(v(k, at), v(k, at + 1), v(k, at + 2));
+}
+
 template <bool Sync, bool Advance>
 void pair_once_pairs(const PairOncePairs<Sync, Advance>& kernel, index_t n) {
   Kokkos::parallel_for("segforce::compute_forces::pairs", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
@@ -202,9 +194,8 @@ std::size_t PairBuffer::bytes() const { return shared.extent(0) * (kSharedWidth 
 void compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                     const ControlView& control, const ForceParams& params, bool advance_springs,
                     const PairBuffer* pairs) {
-  const PairLaw law{state.x,        state.v,   state.w, state.radius,     state.mass,           state.material,
-                    state.mobility, state.system, geom, params.materials, params.dt, params.synchronised,
-                    advance_springs};
+  const PairLaw law{state.x,        state.v,      state.w, state.radius,     state.mass,
+                    state.material, state.mobility, state.system, geom, params.materials, params.dt};
   auto x = state.x;
   auto v = state.v;
   auto f = state.f;
@@ -254,11 +245,11 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
         const slot_t split = owned(i);
         for (slot_t k = offset(i); k < split; ++k) {  // partners of lower gid: their pairs
           const slot_t m = mirror(k);
-          force -= Vec3(rec(m, PairBuffer::kForce), rec(m, PairBuffer::kForce + 1), rec(m, PairBuffer::kForce + 2));
-          torque += Vec3(rec(m, PairBuffer::kTorqueJ), rec(m, PairBuffer::kTorqueJ + 1), rec(m, PairBuffer::kTorqueJ + 2));
+          force -= row3(rec, m, PairBuffer::kForce);
+          torque += row3(rec, m, PairBuffer::kTorqueJ);
         }
         for (slot_t k = split; k < offset(i + 1); ++k) {  // its own pairs
-          force += Vec3(rec(k, PairBuffer::kForce), rec(k, PairBuffer::kForce + 1), rec(k, PairBuffer::kForce + 2));
+          force += row3(rec, k, PairBuffer::kForce);
           torque += Vec3(own(k, 0), own(k, 1), own(k, 2));
         }
         if (mobility(i) == MOBILE) add_body_forces(force, control(sys(i)), mass(i), load(x, i), load(v, i), flags(i));
