@@ -127,7 +127,7 @@ struct PairOncePairs {
   }
   KOKKOS_FORCEINLINE_FUNCTION void clear(slot_t k) const {
     for (int c = 0; c < PairBuffer::kSharedWidth; ++c) out(k, c) = 0.0;
-    for (int c = 0; c < 3; ++c) out_own(k, c) = 0.0;
+    store(out_own, k, Vec3());
   }
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
@@ -162,9 +162,7 @@ struct PairOncePairs {
       }
       put(k, PairBuffer::kForce, pf.force);
       put(k, PairBuffer::kTorqueJ, pf.torque_j);
-      out_own(k, 0) = pf.torque.x;
-      out_own(k, 1) = pf.torque.y;
-      out_own(k, 2) = pf.torque.z;
+      store(out_own, k, pf.torque);
     }
   }
 };
@@ -250,7 +248,7 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
         }
         for (slot_t k = split; k < offset(i + 1); ++k) {  // its own pairs
           force += row3(rec, k, PairBuffer::kForce);
-          torque += Vec3(own(k, 0), own(k, 1), own(k, 2));
+          torque += load(own, k);
         }
         if (mobility(i) == MOBILE) add_body_forces(force, control(sys(i)), mass(i), load(x, i), load(v, i), flags(i));
         store(f, i, force);

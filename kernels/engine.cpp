@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <functional>
 #include <cmath>
-#include <cstring>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
@@ -375,13 +374,6 @@ void upload3(const Vec3View& dst, const std::vector<double>& src) {
   Kokkos::deep_copy(dst, h);
 }
 
-bool nonzero_bits(double a, double b, double c) {
-  std::uint64_t u[3];
-  std::memcpy(&u[0], &a, 8);
-  std::memcpy(&u[1], &b, 8);
-  std::memcpy(&u[2], &c, 8);
-  return (u[0] | u[1] | u[2]) != 0;
-}
 
 }  // namespace
 
@@ -481,7 +473,7 @@ EngineState Engine::save() const {
   for (index_t g = 0; g < state_.size(); ++g) {
     const index_t i = map(g);
     for (slot_t k = offset(i); k < offset(i + 1); ++k) {
-      if (!nonzero_bits(xi(k, 0), xi(k, 1), xi(k, 2))) continue;
+      if (is_positive_zero(load(xi, k))) continue;
       st.spring_pairs.push_back(g);
       st.spring_pairs.push_back(gid(idx(k)));
       for (int a = 0; a < 3; ++a) st.springs.push_back(xi(k, a));

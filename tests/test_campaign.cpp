@@ -415,8 +415,6 @@ TEST(CampaignRun, ResumeSkipsFinishedAndRedoesCutOff) {
   EXPECT_EQ(j["run"].value("campaign_member_key", ""), c.members[0].key);
 }
 
-// The command line on a reduced campaign: campaign -> table -> fit (runs; six noisy points fit or
-// say why not), phase, predict, and the figure script when python3 with h5py and matplotlib is there.
 // `segforce --profile campaign ...`: the per-kernel table comes after the campaign's own output,
 // with the contact-force kernels and the two phases' regions, each entered once for a one-member
 // campaign. Reference: the program's structure (one batch: phase A once, phase B once).
@@ -443,6 +441,8 @@ TEST(CampaignEndToEnd, ProfileFlagReportsKernelsAndBothPhases) {
   EXPECT_EQ(segforce::read_results_table((dir / "prof.h5").string()).count(segforce::kMemberFinished), 1u);
 }
 
+// The command line on a reduced campaign: campaign -> table -> fit (runs; six noisy points fit or
+// say why not), phase, predict, and the figure script when python3 with h5py and matplotlib is there.
 TEST(CampaignEndToEnd, CommandLineCampaignFitPhaseAndFigures) {
   const fs::path dir = fresh_dir("cli");
   const std::string text = "[campaign]\nname = \"e2e\"\noutput = \"" + (dir / "e2e.h5").string() +

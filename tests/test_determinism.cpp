@@ -258,5 +258,16 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
   EXPECT_GT(gather.rebuild_count(), 2);
 }
 
+// Reference: the documented meaning of `automatic` (docs/case-format.md, numerics.force_scheme):
+// pair-once on CPU builds, which is what the tests run on (OpenMP); gather only when asked.
+TEST(ForceSchemes, AutomaticIsPairOnceOnTheHostBackend) {
+  const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
+  EngineConfig cfg;
+  ASSERT_EQ(cfg.force_scheme, ForceScheme::automatic);
+  EXPECT_TRUE(Engine(cfg, mats, {pile_system()}).pair_once());
+  cfg.force_scheme = ForceScheme::gather;
+  EXPECT_FALSE(Engine(cfg, mats, {pile_system()}).pair_once());
+}
+
 }  // namespace
 }  // namespace segforce

@@ -22,7 +22,6 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
-
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -139,8 +138,7 @@ IntruderCase repack_member(double measure, double density_ratio, double size_rat
 }
 
 TEST(IntruderBatch, RepackingFinishedMembersAwayChangesNoResultBitwise) {
-  const auto member = repack_member;
-  const IntruderCase base = member(0.01, 1, 2, 0);
+  const IntruderCase base = repack_member(0.01, 1, 2, 0);
   Progress progress_a(1, 0, false);
   const std::vector<ShearedBed> bed = shear_beds({base.shear}, progress_a);
   ASSERT_TRUE(bed[0].error.empty()) << bed[0].error;
@@ -149,8 +147,8 @@ TEST(IntruderBatch, RepackingFinishedMembersAwayChangesNoResultBitwise) {
   std::vector<IntruderCase> never, always;
   const double measure[3] = {0.03, 0.01, 0.02}, rho[3] = {1, 2, 1.5}, size[3] = {2, 1.5, 1};
   for (int k = 0; k < 3; ++k) {
-    never.push_back(member(measure[k], rho[k], size[k], 0));
-    always.push_back(member(measure[k], rho[k], size[k], 1));
+    never.push_back(repack_member(measure[k], rho[k], size[k], 0));
+    always.push_back(repack_member(measure[k], rho[k], size[k], 1));
   }
   const PhaseBRun a = run_members(never, bed[0]);
   const PhaseBRun b = run_members(always, bed[0]);
