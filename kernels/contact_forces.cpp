@@ -113,7 +113,7 @@ void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n) {
 template <bool Sync, bool Advance>
 struct PairOncePairs {
   PairLaw law;
-  SlotView offset, owned, mirror;
+  SlotView offset, owned, shift;
   IndexView idx;
   Vec3View hist;
   ByteView mobility;
@@ -133,36 +133,30 @@ struct PairOncePairs {
   KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
     const Side a = law.side(i);
     const slot_t end = offset(i + 1);
+    const slot_t row = shift(i);  // slot k's results go to row k + row
     for (slot_t k = owned(i); k < end; ++k) {
       const index_t j = idx(k);
       const std::uint8_t mob_j = mobility(j);
-      if (a.mob != MOBILE && mob_j != MOBILE) {  // wall against wall: no contact law
-        clear(k);
+      if (a.mob != MOBILE && mob_j != MOBILE) {  // wall against wall: no contact law, the
+        clear(k + row);                          // springs stay as they are
+        put(k + row, PairBuffer::kSpring, load(hist, k));
         continue;
       }
       PairKinematics kin;
       law.geometry(a, j, kin);
       double r2;
-      if (!PairLaw::overlaps(kin, r2)) {
-        clear(k);
-        // Both springs become +0.0, as each side's own evaluation leaves them; a pair apart
-        // for more than a step has them so already (the mirror is the negative of this spring,
-        // and 0 - (+0.0) is +0.0), and then the scattered write to the mirror is skipped.
-        if (Advance && !is_positive_zero(load(hist, k))) {
-          store(hist, k, Vec3());
-          store(hist, mirror(k), Vec3());
-        }
+      if (!PairLaw::overlaps(kin, r2)) {  // both springs become +0.0, as each side's own
+        clear(k + row);                   // evaluation leaves them
+        if (Advance && !is_positive_zero(load(hist, k))) store(hist, k, Vec3());
         continue;
       }
       Vec3 spring = load(hist, k);
       const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring, Sync, Advance);
-      if (Advance) {
-        store(hist, k, spring);
-        store(hist, mirror(k), Vec3() - spring);  // 0 - s: +0.0 where s is a zero, as j's own update
-      }
-      put(k, PairBuffer::kForce, pf.force);
-      put(k, PairBuffer::kTorqueJ, pf.torque_j);
-      store(out_own, k, pf.torque);
+      if (Advance) store(hist, k, spring);
+      put(k + row, PairBuffer::kForce, pf.force);
+      put(k + row, PairBuffer::kTorqueJ, pf.torque_j);
+      put(k + row, PairBuffer::kSpring, spring);
+      store(out_own, k + row, pf.torque);
     }
   }
 };
@@ -181,10 +175,10 @@ void pair_once_pairs(const PairOncePairs<Sync, Advance>& kernel, index_t n) {
 
 }  // namespace
 
-void PairBuffer::reserve(slot_t slots) {
-  if (static_cast<slot_t>(shared.extent(0)) >= slots) return;
-  shared = SharedView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::shared"), slots);
-  own = OwnView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::own"), slots);
+void PairBuffer::reserve(slot_t pairs) {
+  if (static_cast<slot_t>(shared.extent(0)) >= pairs) return;
+  shared = SharedView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::shared"), pairs);
+  own = OwnView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::own"), pairs);
 }
 
 std::size_t PairBuffer::bytes() const { return shared.extent(0) * (kSharedWidth + 3) * sizeof(double); }
@@ -224,15 +218,16 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
   // spring is the exact negative of the owner's, as its own evaluation would leave it (zeros
   // stay +0.0: both sides' updates only ever give +0.0 for a zero component).
   if (params.synchronised && advance)
-    pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->shared, pairs->own}, n);
+    pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
   else if (params.synchronised)
-    pair_once_pairs(PairOncePairs<true, false>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->shared, pairs->own}, n);
+    pair_once_pairs(PairOncePairs<true, false>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
   else if (advance)
-    pair_once_pairs(PairOncePairs<false, true>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->shared, pairs->own}, n);
+    pair_once_pairs(PairOncePairs<false, true>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
   else
-    pair_once_pairs(PairOncePairs<false, false>{law, offset, list.owned, list.mirror, idx, hist, mobility, pairs->shared, pairs->own}, n);
-  auto mirror = list.mirror;
+    pair_once_pairs(PairOncePairs<false, false>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
+  auto link = list.link;
   auto owned = list.owned;
+  auto shift = list.row_shift;
   auto rec = pairs->shared;
   auto own = pairs->own;
   // 2. every particle gathers in its slot order (the gather scheme's order): +F of its own
@@ -242,13 +237,16 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
         Vec3 force, torque;
         const slot_t split = owned(i);
         for (slot_t k = offset(i); k < split; ++k) {  // partners of lower gid: their pairs
-          const slot_t m = mirror(k);
+          const slot_t m = link(k);
           force -= row3(rec, m, PairBuffer::kForce);
           torque += row3(rec, m, PairBuffer::kTorqueJ);
+          // this side's spring: 0 - s, +0.0 where s is a zero, as its own update would leave it
+          if (advance) store(hist, k, Vec3() - row3(rec, m, PairBuffer::kSpring));
         }
+        const slot_t row = shift(i);
         for (slot_t k = split; k < offset(i + 1); ++k) {  // its own pairs
-          force += row3(rec, k, PairBuffer::kForce);
-          torque += load(own, k);
+          force += row3(rec, k + row, PairBuffer::kForce);
+          torque += load(own, k + row);
         }
         if (mobility(i) == MOBILE) add_body_forces(force, control(sys(i)), mass(i), load(x, i), load(v, i), flags(i));
         store(f, i, force);

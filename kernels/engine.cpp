@@ -195,8 +195,8 @@ void Engine::rebuild() {
   std::swap(list_, old_list_);
   build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.gid, list_);
   if (pair_once_) {
-    build_mirror_slots(state_, list_);
-    pairs_.reserve(static_cast<slot_t>(list_.idx.extent(0)));
+    build_pair_links(state_, list_);
+    pairs_.reserve((static_cast<slot_t>(list_.idx.extent(0)) + 1) / 2);  // a row per pair
   }
   map_gids(state_.gid, index_of_gid_, state_.size());
   ++rebuilds_;
@@ -582,7 +582,7 @@ std::size_t Engine::device_bytes() const {
            bytes(p.inertia) + bytes(p.material) + bytes(p.mobility) + bytes(p.flags) + bytes(p.system) + bytes(p.gid);
   };
   auto list_bytes = [&](const NeighborList& l) {
-    return bytes(l.offset) + bytes(l.idx) + bytes(l.xi) + bytes(l.mirror) + bytes(l.owned);
+    return bytes(l.offset) + bytes(l.idx) + bytes(l.xi) + bytes(l.link) + bytes(l.owned) + bytes(l.row_shift);
   };
   return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +

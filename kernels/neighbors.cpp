@@ -293,27 +293,44 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
       });
 }
 
-void build_mirror_slots(const ParticleState& state, NeighborList& list) {
-  if (static_cast<slot_t>(list.mirror.extent(0)) < static_cast<slot_t>(list.idx.extent(0)))
-    list.mirror = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::mirror"), list.idx.extent(0));
-  if (list.owned.extent(0) != static_cast<std::size_t>(state.size()))
-    list.owned = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::owned"), state.size());
+void build_pair_links(const ParticleState& state, NeighborList& list) {
+  const index_t n = state.size();
+  if (static_cast<slot_t>(list.link.extent(0)) < static_cast<slot_t>(list.idx.extent(0)))
+    list.link = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::link"), list.idx.extent(0));
+  if (list.owned.extent(0) != static_cast<std::size_t>(n)) {
+    list.owned = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::owned"), n);
+    list.row_shift = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::row_shift"), n);
+  }
   auto offset = list.offset;
   auto idx = list.idx;
-  auto mirror = list.mirror;
+  auto link = list.link;
   auto owned = list.owned;
+  auto shift = list.row_shift;
   auto gid = state.gid;
-  index_t missing = 0;
-  Kokkos::parallel_reduce(
-      "segforce::build_mirror_slots", Kokkos::RangePolicy<ExecSpace>(0, state.size()),
-      KOKKOS_LAMBDA(index_t i, index_t & bad) {
+  // 1. Each particle's first owned slot, and its rows: an exclusive prefix sum of the owned
+  // counts, so that the rows of all pairs are dense in particle order.
+  Kokkos::parallel_scan(
+      "segforce::build_pair_links::rows", Kokkos::RangePolicy<ExecSpace>(0, n),
+      KOKKOS_LAMBDA(index_t i, slot_t & row, bool final) {
         const gid_t key = gid(i);
         slot_t first_owned = offset(i + 1);
         for (slot_t k = offset(i + 1) - 1; k >= offset(i) && gid(idx(k)) > key; --k) first_owned = k;
-        owned(i) = first_owned;
+        if (final) {
+          owned(i) = first_owned;
+          shift(i) = row - first_owned;
+        }
+        row += offset(i + 1) - first_owned;
+      });
+  // 2. The links: j's slots are in ascending partner gid, a binary search finds i among them
+  // (for an owned slot too: the check that the list is symmetric).
+  index_t missing = 0;
+  Kokkos::parallel_reduce(
+      "segforce::build_pair_links", Kokkos::RangePolicy<ExecSpace>(0, n),
+      KOKKOS_LAMBDA(index_t i, index_t & bad) {
+        const gid_t key = gid(i);
+        const slot_t split = owned(i);
         for (slot_t k = offset(i); k < offset(i + 1); ++k) {
           const index_t j = idx(k);
-          // j's slots are in ascending partner gid: binary search for i
           slot_t lo = offset(j), hi = offset(j + 1);
           while (lo < hi) {
             const slot_t mid = lo + (hi - lo) / 2;
@@ -321,16 +338,16 @@ void build_mirror_slots(const ParticleState& state, NeighborList& list) {
             else hi = mid;
           }
           if (lo < offset(j + 1) && idx(lo) == i) {
-            mirror(k) = lo;
+            link(k) = k >= split ? k + shift(i) : lo + shift(j);
           } else {
-            mirror(k) = -1;
+            link(k) = -1;
             ++bad;
           }
         }
       },
       missing);
   if (missing != 0)
-    throw std::logic_error("build_mirror_slots: " + std::to_string(missing) +
+    throw std::logic_error("build_pair_links: " + std::to_string(missing) +
                            " neighbour slots without the partner's slot (the list is not symmetric)");
 }
 

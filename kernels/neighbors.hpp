@@ -18,10 +18,13 @@ struct NeighborList {
   SlotView offset;  // size N+1: slots of particle i are [offset(i), offset(i+1))
   IndexView idx;    // partner index per slot
   Vec3View xi;      // tangential spring per slot (this side's copy), m
-  SlotView mirror;  // per slot of i with partner j: the slot of the same pair in j's list
-                    // (filled by build_mirror_slots; empty when the engine does not need it)
-  SlotView owned;   // per particle: its first slot whose partner has a higher gid (the pairs it
-                    // owns in the pair-once scheme are [owned(i), offset(i + 1)))
+  // The pair-once scheme's rows (filled by build_pair_links; empty when the engine does not
+  // need them). A particle owns the pairs whose partner has a higher gid, its slots
+  // [owned(i), offset(i + 1)); the results of each pair lie in one row, the rows of all pairs
+  // dense in the owners' order: slot k of i, if i owns the pair, at row k + row_shift(i).
+  SlotView owned;      // per particle: its first owned slot
+  SlotView row_shift;  // per particle: row of an owned slot minus the slot
+  SlotView link;       // per slot: the row of its pair (for a slot of the partner, the owner's row)
   slot_t slots = 0;
 };
 
@@ -62,10 +65,10 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
 void build_neighbor_list(const ParticleState& state, const CellBins& bins, const GeometryView& geom,
                          double skin, const NeighborList& old_list, const GidView& old_gid, NeighborList& list);
 
-// Fills list.mirror: for slot k of particle i with partner j, the slot of j whose partner is i
-// (every list is symmetric: j lists i whenever i lists j, the cut-off being symmetric), and
-// list.owned.
-void build_mirror_slots(const ParticleState& state, NeighborList& list);
+// Fills list.owned, list.row_shift and list.link (every list is symmetric: j lists i whenever i
+// lists j, the cut-off being symmetric; a list that is not throws). The rows number
+// list.slots / 2 pairs.
+void build_pair_links(const ParticleState& state, NeighborList& list);
 
 
 }  // namespace segforce

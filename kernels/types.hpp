@@ -102,7 +102,7 @@ KOKKOS_INLINE_FUNCTION bool is_positive_zero(const Vec3& a) {
 }
 
 template <class V>
-KOKKOS_INLINE_FUNCTION Vec3 load(const V& v, index_t i) {
+KOKKOS_INLINE_FUNCTION Vec3 load(const V& v, slot_t i) {
   return Vec3(v(i, 0), v(i, 1), v(i, 2));
 }
 template <class V>
