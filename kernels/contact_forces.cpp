@@ -1,5 +1,7 @@
 #include "kernels/contact_forces.hpp"
 
+#include "kernels/integrate.hpp"
+
 namespace segforce {
 
 namespace {
@@ -183,9 +185,9 @@ void PairBuffer::reserve(slot_t pairs) {
 
 std::size_t PairBuffer::bytes() const { return shared.extent(0) * (kSharedWidth + 3) * sizeof(double); }
 
-void compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
+bool compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                     const ControlView& control, const ForceParams& params, bool advance_springs,
-                    const PairBuffer* pairs) {
+                    const PairBuffer* pairs, double kick_dt) {
   const PairLaw law{state.x,        state.v,      state.w, state.radius,     state.mass,
                     state.material, state.mobility, state.system, geom, params.materials, params.dt};
   auto x = state.x;
@@ -211,7 +213,7 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
       gather_forces(GatherForces<false, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
     else
       gather_forces(GatherForces<false, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
-    return;
+    return false;
   }
 
   // Pair-once: 1. each pair from its owner (the lower gid: a suffix of its slots), into the slot; the partner's
@@ -230,6 +232,9 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
   auto shift = list.row_shift;
   auto rec = pairs->shared;
   auto own = pairs->own;
+  auto w = state.w;
+  auto inertia = state.inertia;
+  const double half = 0.5 * kick_dt;
   // 2. every particle gathers in its slot order (the gather scheme's order): +F of its own
   // pairs, -F of its partners' (a + (-b) is a - b exactly), every slot (a pair apart adds +0.0).
   Kokkos::parallel_for(
@@ -251,7 +256,10 @@ void compute_forces(const ParticleState& state, const NeighborList& list, const 
         if (mobility(i) == MOBILE) add_body_forces(force, control(sys(i)), mass(i), load(x, i), load(v, i), flags(i));
         store(f, i, force);
         store(t, i, torque);
+        // No other particle's sum reads i's velocity: the pair pass before has read them all.
+        if (half > 0 && mobility(i) == MOBILE) half_kick(v, w, i, half, mass(i), inertia(i), force, torque);
       });
+  return half > 0;
 }
 
 }  // namespace segforce

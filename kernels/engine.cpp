@@ -208,8 +208,8 @@ void Engine::step() {
   const double moved2 = kick_drift(state_, geom_, control_, dt, bins_.x_build);
   const double half_skin = 0.5 * config_.skin;
   if (moved2 > half_skin * half_skin) rebuild();
-  compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer());
-  kick(state_, dt);
+  if (!compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(), dt))
+    kick(state_, dt);
   ++step_;
 }
 

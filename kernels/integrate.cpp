@@ -60,12 +60,7 @@ void kick(const ParticleState& state, double dt) {
   Kokkos::parallel_for(
       "segforce::kick", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
         if (mobility(i) != MOBILE) return;
-        const double inv_m = 1.0 / mass(i);
-        const double inv_i = 1.0 / inertia(i);
-        for (int a = 0; a < 3; ++a) {
-          v(i, a) += half * inv_m * f(i, a);
-          w(i, a) += half * inv_i * t(i, a);
-        }
+        half_kick(v, w, i, half, mass(i), inertia(i), load(f, i), load(t, i));
       });
 }
 
