@@ -216,9 +216,10 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
     return false;
   }
 
-  // Pair-once: 1. each pair from its owner (the lower gid: a suffix of its slots), into the slot; the partner's
-  // spring is the exact negative of the owner's, as its own evaluation would leave it (zeros
-  // stay +0.0: both sides' updates only ever give +0.0 for a zero component).
+  // Pair-once: 1. each pair from its owner (the lower gid: a suffix of its slots), into the
+  // pair's row, the owner's advanced spring included; 2. below, the partner's spring becomes the
+  // exact negative of it, as its own evaluation would leave it (zeros stay +0.0: both sides'
+  // updates only ever give +0.0 for a zero component).
   if (params.synchronised && advance)
     pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
   else if (params.synchronised)

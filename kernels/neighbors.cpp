@@ -321,8 +321,8 @@ void build_pair_links(const ParticleState& state, NeighborList& list) {
         }
         row += offset(i + 1) - first_owned;
       });
-  // 2. The links: j's slots are in ascending partner gid, a binary search finds i among them
-  // (for an owned slot too: the check that the list is symmetric).
+  // 2. The links of the partners' slots: j's slots are in ascending partner gid, a binary search
+  // finds i among them (for an owned slot too: the check that the list is symmetric).
   index_t missing = 0;
   Kokkos::parallel_reduce(
       "segforce::build_pair_links", Kokkos::RangePolicy<ExecSpace>(0, n),
@@ -338,7 +338,7 @@ void build_pair_links(const ParticleState& state, NeighborList& list) {
             else hi = mid;
           }
           if (lo < offset(j + 1) && idx(lo) == i) {
-            link(k) = k >= split ? k + shift(i) : lo + shift(j);
+            if (k < split) link(k) = lo + shift(j);  // an owned slot's row is k + shift(i)
           } else {
             link(k) = -1;
             ++bad;

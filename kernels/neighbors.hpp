@@ -24,7 +24,7 @@ struct NeighborList {
   // dense in the owners' order: slot k of i, if i owns the pair, at row k + row_shift(i).
   SlotView owned;      // per particle: its first owned slot
   SlotView row_shift;  // per particle: row of an owned slot minus the slot
-  SlotView link;       // per slot: the row of its pair (for a slot of the partner, the owner's row)
+  SlotView link;       // per slot [offset(i), owned(i)) of a pair j owns: the row of the pair
   slot_t slots = 0;
 };
 
