@@ -110,65 +110,65 @@ void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n) {
   Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
 }
 
-// The pair-once scheme's pair pass: each pair from its owner's side, the law as the gather
-// kernel runs it (overlap first, Sync and Advance fixed at compile time).
-template <bool Sync, bool Advance>
-struct PairOncePairs {
-  PairLaw law;
-  SlotView offset, owned, shift;
-  IndexView idx;
-  Vec3View hist;
-  ByteView mobility;
-  PairBuffer::SharedView out;
-  PairBuffer::OwnView out_own;
-
-  KOKKOS_FORCEINLINE_FUNCTION void put(slot_t k, int at, const Vec3& a) const {
-    out(k, at) = a.x;
-    out(k, at + 1) = a.y;
-    out(k, at + 2) = a.z;
-  }
-  KOKKOS_FORCEINLINE_FUNCTION void clear(slot_t k) const {
-    for (int c = 0; c < PairBuffer::kSharedWidth; ++c) out(k, c) = 0.0;
-    store(out_own, k, Vec3());
-  }
-
-  KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
-    const Side a = law.side(i);
-    const slot_t end = offset(i + 1);
-    const slot_t row = shift(i);  // slot k's results go to row k + row
-    for (slot_t k = owned(i); k < end; ++k) {
-      const index_t j = idx(k);
-      const std::uint8_t mob_j = mobility(j);
-      if (a.mob != MOBILE && mob_j != MOBILE) {  // wall against wall: no contact law, the
-        clear(k + row);                          // springs stay as they are
-        put(k + row, PairBuffer::kSpring, load(hist, k));
-        continue;
-      }
-      PairKinematics kin;
-      law.geometry(a, j, kin);
-      double r2;
-      if (!PairLaw::overlaps(kin, r2)) {  // both springs become +0.0, as each side's own
-        clear(k + row);                   // evaluation leaves them
-        if (Advance && !is_positive_zero(load(hist, k))) store(hist, k, Vec3());
-        continue;
-      }
-      Vec3 spring = load(hist, k);
-      const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring, Sync, Advance);
-      if (Advance) store(hist, k, spring);
-      put(k + row, PairBuffer::kForce, pf.force);
-      put(k + row, PairBuffer::kTorqueJ, pf.torque_j);
-      put(k + row, PairBuffer::kSpring, spring);
-      store(out_own, k + row, pf.torque);
-    }
-  }
-};
-
 // Three doubles of a row from `at` (by value: a static constexpr member bound to a reference
 // would need a definition in device code).
 template <class V>
 KOKKOS_INLINE_FUNCTION Vec3 row3(const V& v, slot_t k, int at) {
   return Vec3(v(k, at), v(k, at + 1), v(k, at + 2));
 }
+
+// The pair-once scheme's pair pass: each pair from its owner's side, the law as the gather
+// kernel runs it (overlap first, Sync and Advance fixed at compile time), the spring read from
+// and advanced in the pair's row.
+template <bool Sync, bool Advance>
+struct PairOncePairs {
+  PairLaw law;
+  SlotView offset, owned, shift;
+  IndexView idx;
+  ByteView mobility;
+  PairBuffer::SharedView out;
+  PairBuffer::OwnView out_own;
+
+  template <class V>
+  KOKKOS_FORCEINLINE_FUNCTION static void put(const V& v, slot_t k, int at, const Vec3& a) {
+    v(k, at) = a.x;
+    v(k, at + 1) = a.y;
+    v(k, at + 2) = a.z;
+  }
+  KOKKOS_FORCEINLINE_FUNCTION Vec3 spring(slot_t k) const { return row3(out_own, k, PairBuffer::kSpring); }
+  KOKKOS_FORCEINLINE_FUNCTION void clear(slot_t k) const {  // forces and torques, not the spring
+    for (int c = 0; c < PairBuffer::kSharedWidth; ++c) out(k, c) = 0.0;
+    put(out_own, k, PairBuffer::kTorqueI, Vec3());
+  }
+
+  KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
+    const Side a = law.side(i);
+    const slot_t end = offset(i + 1);
+    const slot_t row = shift(i);  // slot k's pair is row k + row
+    for (slot_t k = owned(i); k < end; ++k) {
+      const index_t j = idx(k);
+      const std::uint8_t mob_j = mobility(j);
+      if (a.mob != MOBILE && mob_j != MOBILE) {  // wall against wall: no contact law, the
+        clear(k + row);                          // spring stays as it is
+        continue;
+      }
+      PairKinematics kin;
+      law.geometry(a, j, kin);
+      double r2;
+      if (!PairLaw::overlaps(kin, r2)) {  // the spring becomes +0.0, as each side's own
+        clear(k + row);                   // evaluation leaves it
+        if (Advance && !is_positive_zero(spring(k + row))) put(out_own, k + row, PairBuffer::kSpring, Vec3());
+        continue;
+      }
+      Vec3 s = spring(k + row);
+      const PairForce pf = law.touching(a, j, kin, r2, mob_j, s, Sync, Advance);
+      put(out, k + row, PairBuffer::kForce, pf.force);
+      put(out, k + row, PairBuffer::kTorqueJ, pf.torque_j);
+      put(out_own, k + row, PairBuffer::kTorqueI, pf.torque);
+      if (Advance) put(out_own, k + row, PairBuffer::kSpring, s);
+    }
+  }
+};
 
 template <bool Sync, bool Advance>
 void pair_once_pairs(const PairOncePairs<Sync, Advance>& kernel, index_t n) {
@@ -183,7 +183,40 @@ void PairBuffer::reserve(slot_t pairs) {
   own = OwnView(Kokkos::ViewAllocateWithoutInitializing("segforce::PairBuffer::own"), pairs);
 }
 
-std::size_t PairBuffer::bytes() const { return shared.extent(0) * (kSharedWidth + 3) * sizeof(double); }
+std::size_t PairBuffer::bytes() const { return shared.extent(0) * (kSharedWidth + kOwnWidth) * sizeof(double); }
+
+void springs_to_rows(const NeighborList& list, const PairBuffer& pairs) {
+  auto offset = list.offset;
+  auto owned = list.owned;
+  auto shift = list.row_shift;
+  auto hist = list.xi;
+  auto own = pairs.own;
+  Kokkos::parallel_for(
+      "segforce::springs_to_rows", Kokkos::RangePolicy<ExecSpace>(0, static_cast<index_t>(offset.extent(0)) - 1),
+      KOKKOS_LAMBDA(index_t i) {
+        const slot_t row = shift(i);
+        for (slot_t k = owned(i); k < offset(i + 1); ++k)
+          for (int a = 0; a < 3; ++a) own(k + row, PairBuffer::kSpring + a) = hist(k, a);
+      });
+}
+
+void springs_to_slots(const NeighborList& list, const PairBuffer& pairs) {
+  auto offset = list.offset;
+  auto owned = list.owned;
+  auto shift = list.row_shift;
+  auto link = list.link;
+  auto hist = list.xi;
+  auto own = pairs.own;
+  Kokkos::parallel_for(
+      "segforce::springs_to_slots", Kokkos::RangePolicy<ExecSpace>(0, static_cast<index_t>(offset.extent(0)) - 1),
+      KOKKOS_LAMBDA(index_t i) {
+        const slot_t split = owned(i);
+        for (slot_t k = offset(i); k < split; ++k)  // the partner's copy: 0 - s
+          store(hist, k, Vec3() - row3(own, link(k), PairBuffer::kSpring));
+        const slot_t row = shift(i);
+        for (slot_t k = split; k < offset(i + 1); ++k) store(hist, k, row3(own, k + row, PairBuffer::kSpring));
+      });
+}
 
 bool compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                     const ControlView& control, const ForceParams& params, bool advance_springs,
@@ -217,17 +250,15 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
   }
 
   // Pair-once: 1. each pair from its owner (the lower gid: a suffix of its slots), into the
-  // pair's row, the owner's advanced spring included; 2. below, the partner's spring becomes the
-  // exact negative of it, as its own evaluation would leave it (zeros stay +0.0: both sides'
-  // updates only ever give +0.0 for a zero component).
+  // pair's row, where its spring is advanced; 2. below, every particle gathers.
   if (params.synchronised && advance)
-    pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
+    pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.row_shift, idx, mobility, pairs->shared, pairs->own}, n);
   else if (params.synchronised)
-    pair_once_pairs(PairOncePairs<true, false>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
+    pair_once_pairs(PairOncePairs<true, false>{law, offset, list.owned, list.row_shift, idx, mobility, pairs->shared, pairs->own}, n);
   else if (advance)
-    pair_once_pairs(PairOncePairs<false, true>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
+    pair_once_pairs(PairOncePairs<false, true>{law, offset, list.owned, list.row_shift, idx, mobility, pairs->shared, pairs->own}, n);
   else
-    pair_once_pairs(PairOncePairs<false, false>{law, offset, list.owned, list.row_shift, idx, hist, mobility, pairs->shared, pairs->own}, n);
+    pair_once_pairs(PairOncePairs<false, false>{law, offset, list.owned, list.row_shift, idx, mobility, pairs->shared, pairs->own}, n);
   auto link = list.link;
   auto owned = list.owned;
   auto shift = list.row_shift;
@@ -246,13 +277,11 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
           const slot_t m = link(k);
           force -= row3(rec, m, PairBuffer::kForce);
           torque += row3(rec, m, PairBuffer::kTorqueJ);
-          // this side's spring: 0 - s, +0.0 where s is a zero, as its own update would leave it
-          if (advance) store(hist, k, Vec3() - row3(rec, m, PairBuffer::kSpring));
         }
         const slot_t row = shift(i);
         for (slot_t k = split; k < offset(i + 1); ++k) {  // its own pairs
           force += row3(rec, k + row, PairBuffer::kForce);
-          torque += load(own, k + row);
+          torque += row3(own, k + row, PairBuffer::kTorqueI);
         }
         if (mobility(i) == MOBILE) add_body_forces(force, control(sys(i)), mass(i), load(x, i), load(v, i), flags(i));
         store(f, i, force);

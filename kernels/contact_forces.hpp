@@ -10,11 +10,12 @@
 // the same sums of the same numbers, so both schemes give bitwise the same forces and springs
 // (tests/test_determinism.cpp, ForceSchemes.PairOnceEqualsGatherBitwise), and pair-once does
 // half the contact-law work for 56 bytes more per neighbour slot (96 bytes of rows per pair and
-// a link per slot). On the 2-core development VM (bench/RESULTS.md, "Force schemes"), one
-// thread, 10^4 spheres, pair-once runs ~1.4x as fast as gather since its pair pass runs the law
-// as the gather kernel does (overlap first, compile time flags) and its gather pass adds every
-// slot without a branch. So `automatic` is pair-once where the kernels run on the host (OpenMP,
-// Serial) and gather on GPUs, where pair-once is not measured yet (default_force_scheme()).
+// a link per slot); it reads and writes each pair's spring once per step, in the pair's row.
+// On the 2-core development VM (bench/RESULTS.md, "Force schemes"), one thread, 10^4 spheres,
+// pair-once runs ~1.4x as fast as gather since its pair pass runs the law as the gather kernel
+// does (overlap first, compile time flags) and its gather pass adds every slot without a branch.
+// So `automatic` is pair-once where the kernels run on the host (OpenMP, Serial) and gather on
+// GPUs, where pair-once is not measured yet (default_force_scheme()).
 #include "kernels/hertz_mindlin.hpp"
 #include "kernels/neighbors.hpp"
 
@@ -32,25 +33,37 @@ inline ForceScheme default_force_scheme() {
 }
 
 // Per-pair results of the pair-once scheme, one row per pair, dense in the owners' order
-// (NeighborList::row_shift), written by the owner (the lower gid) and read by the partner through
-// NeighborList::link. Two rows per pair, laid out row by row on every backend: `shared` (9
-// doubles: the force on the owner, N, the torque on the partner, N m, and the owner's advanced
-// spring, m), all that the partner's gather reads, in one or two cache lines, so that the
-// partner writes its own spring (the negative) in slot order instead of the owner scattering
-// it; `own` (3 doubles: the torque on the owner), read by the owner in slot order. A pair that
-// does not touch has all-(+0.0) rows, so that the gather adds every slot without a branch: a
-// sum that starts at +0.0 never becomes -0.0 (x + (-x) rounds to +0.0), so adding +0.0 changes
-// none of its bits, and the sums equal the gather scheme's, which skips those slots.
+// (NeighborList::row_shift), written by the owner (the lower gid). Two rows per pair, laid out
+// row by row on every backend: `shared` (6 doubles: the force on the owner, N, and the torque on
+// the partner, N m), all that the partner's gather reads through NeighborList::link; `own`
+// (6 doubles: the torque on the owner, N m, and the pair's tangential spring, m, the owner's
+// copy), read by the owner in slot order. The spring lives in the row while the engine steps:
+// the pair pass reads and advances it there, and nobody writes the per-slot copies
+// (NeighborList::xi) until a reader needs them (springs_to_slots; the partner's copy is the exact
+// negative, as its own evaluation would leave it). A pair that does not touch has all-(+0.0) force
+// and torque rows, so that the gather adds every slot without a branch: a sum that starts at +0.0
+// never becomes -0.0 (x + (-x) rounds to +0.0), so adding +0.0 changes none of its bits, and the
+// sums equal the gather scheme's, which skips those slots.
 struct PairBuffer {
-  static constexpr int kForce = 0, kTorqueJ = 3, kSpring = 6, kSharedWidth = 9;
+  static constexpr int kForce = 0, kTorqueJ = 3, kSharedWidth = 6;
+  static constexpr int kTorqueI = 0, kSpring = 3, kOwnWidth = 6;
   using SharedView = Kokkos::View<double* [kSharedWidth], Kokkos::LayoutRight, MemSpace>;
-  using OwnView = Kokkos::View<double* [3], Kokkos::LayoutRight, MemSpace>;
+  using OwnView = Kokkos::View<double* [kOwnWidth], Kokkos::LayoutRight, MemSpace>;
   SharedView shared;
   OwnView own;
-  // Sizes the buffer for `pairs` pairs (keeps it when large enough).
+  // Sizes the buffer for `pairs` pairs (keeps it when large enough; the contents are undefined
+  // after a reallocation: springs_to_rows fills the springs).
   void reserve(slot_t pairs);
   std::size_t bytes() const;
 };
+
+// The pair-once springs between the rows and the per-slot list (build_pair_links done):
+// springs_to_rows copies each owned slot's spring into its pair's row (after a rebuild or a
+// restore has written list.xi); springs_to_slots writes every slot's spring from the rows, the
+// owner's as it is and the partner's as 0 - s (+0.0 where s is a zero component), which is what
+// the gather scheme leaves in both slots.
+void springs_to_rows(const NeighborList& list, const PairBuffer& pairs);
+void springs_to_slots(const NeighborList& list, const PairBuffer& pairs);
 
 struct ForceParams {
   MaterialTable materials;
@@ -59,7 +72,8 @@ struct ForceParams {
 };
 
 // `pairs` null: the gather scheme; else the pair-once scheme (needs build_pair_links, a buffer for
-// list.slots / 2 pairs). With `kick_dt` > 0 the pair-once scheme also does the second half kick
+// list.slots / 2 pairs whose springs springs_to_rows has filled; it reads and advances the
+// springs there and leaves list.xi as it was). With `kick_dt` > 0 the pair-once scheme also does the second half kick
 // of a step of kick_dt (kernels/integrate.hpp) in its gather pass, each particle's as soon as
 // its force is summed; the gather scheme cannot (its kernel reads the partners' velocities).
 // Returns whether it kicked.

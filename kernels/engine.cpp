@@ -189,14 +189,22 @@ void Engine::push_controls() {
   Kokkos::deep_copy(control_, control_mirror_);
 }
 
+void Engine::sync_springs() const {
+  if (springs_in_slots_) return;
+  springs_to_slots(list_, pairs_);
+  springs_in_slots_ = true;
+}
+
 void Engine::rebuild() {
   Kokkos::Profiling::pushRegion("segforce::Engine::rebuild");
+  sync_springs();  // the carry-over reads the old list's slots
   sort_by_cell(state_, scratch_, bins_, geom_, nsystems());
   std::swap(list_, old_list_);
   build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.gid, list_);
   if (pair_once_) {
     build_pair_links(state_, list_);
     pairs_.reserve((static_cast<slot_t>(list_.idx.extent(0)) + 1) / 2);  // a row per pair
+    springs_to_rows(list_, pairs_);
   }
   map_gids(state_.gid, index_of_gid_, state_.size());
   ++rebuilds_;
@@ -210,10 +218,12 @@ void Engine::step() {
   if (moved2 > half_skin * half_skin) rebuild();
   if (!compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(), dt))
     kick(state_, dt);
+  if (pair_once_) springs_in_slots_ = false;
   ++step_;
 }
 
 std::vector<Diagnostics> Engine::diagnostics() const {
+  sync_springs();
   auto x = state_.x;
   auto v = state_.v;
   auto w = state_.w;
@@ -469,6 +479,7 @@ EngineState Engine::save() const {
   const auto gid = to_host(state_.gid);
   const auto offset = to_host(list_.offset);
   const auto idx = to_host(list_.idx);
+  sync_springs();
   const auto xi = to_host(list_.xi);
   for (index_t g = 0; g < state_.size(); ++g) {
     const index_t i = map(g);
@@ -555,6 +566,7 @@ void Engine::restore(const EngineState& st) {
   // 3. The rebuild of the interrupted run, redone: the sort by the cells of the rebuild positions
   // and the list built from them are those of that rebuild; the springs carry over from `saved`.
   list_ = saved;
+  springs_in_slots_ = true;  // list_ holds the saved springs, and pairs_ belongs to another list
   rebuild();
   // 4. The current positions, in the new order.
   {

@@ -124,17 +124,23 @@ class Engine {
   // `scratch` is the caller's, kept between calls (sized on first use).
   void accumulate_profiles(const Kokkos::View<ProfileSpec*, MemSpace>& spec, const ProfileView& acc,
                            ProfileView& scratch) const {
+    sync_springs();
     segforce::accumulate_profiles(state_, list_, geom_, force_params_, spec, acc, scratch, all_plan_, index_of_gid_);
   }
 
   // Touching partners per particle and, with `pairs`, the touching pairs with their normal forces.
   ContactNetwork contact_network(bool pairs) const {
+    sync_springs();
     return segforce::contact_network(state_, list_, geom_, force_params_, index_of_gid_, pairs);
   }
 
   const ParticleState& state() const { return state_; }
   ParticleState& state() { return state_; }
-  const NeighborList& neighbors() const { return list_; }
+  // The neighbour list with every slot's spring current (pair-once writes them on demand).
+  const NeighborList& neighbors() const {
+    sync_springs();
+    return list_;
+  }
   // The force scheme in use: pair-once (true) or gather.
   bool pair_once() const { return pair_once_; }
   const IndexView& index_of_gid() const { return index_of_gid_; }
@@ -166,6 +172,10 @@ class Engine {
   bool pair_once_ = false;  // the force scheme in use (config_.force_scheme resolved)
   PairBuffer pairs_;        // pair-once only
   const PairBuffer* pair_buffer() const { return pair_once_ ? &pairs_ : nullptr; }
+  // Pair-once advances the springs in pairs_ only; list_.xi is current when this is true.
+  // sync_springs() makes it so (every reader of list_.xi calls it first).
+  mutable bool springs_in_slots_ = true;
+  void sync_springs() const;
   IndexView index_of_gid_;
   ReductionPlan all_plan_, rigid_plan_, frozen_plan_, tether_plan_;
   long step_ = 0, rebuilds_ = 0;

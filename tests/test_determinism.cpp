@@ -240,20 +240,49 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
   Engine once(cfg, mats, specs);
   ASSERT_FALSE(gather.pair_once());
   ASSERT_TRUE(once.pair_once());
+  // The stress profile of each system in 6 slabs (its virial reads the tangential force of
+  // both sides of every contact, so the partners' springs).
+  auto profile = [](const Engine& e) {
+    const index_t S = e.nsystems();
+    constexpr int nslab = 6;
+    Kokkos::View<ProfileSpec*, MemSpace> spec("spec", S);
+    auto h = Kokkos::create_mirror_view(spec);
+    for (index_t s = 0; s < S; ++s) h(s) = ProfileSpec{e.geometry(s).lo[2], e.geometry(s).len[2] / nslab};
+    Kokkos::deep_copy(spec, h);
+    ProfileView acc("acc", S, nslab, profile::NCOL), scratch;
+    e.accumulate_profiles(spec, acc, scratch);
+    auto out = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), acc);
+    return std::vector<double>(out.data(), out.data() + out.span());
+  };
   for (int chunk = 0; chunk < 3; ++chunk) {
     gather.run(500);
     once.run(500);
-    // The diagnostics read both sides' springs (the elastic energy): pair-once must keep the
-    // partner's slot of each pair current, as gather does.
-    const std::vector<Diagnostics> da = gather.diagnostics(), db = once.diagnostics();
-    ASSERT_EQ(da.size(), db.size());
-    for (std::size_t s = 0; s < da.size(); ++s) {
-      EXPECT_EQ(std::memcmp(&da[s].elastic, &db[s].elastic, sizeof(double)), 0) << "system " << s;
-      EXPECT_EQ(da[s].contacts, db[s].contacts) << "system " << s;
-    }
-    const EngineState a = gather.save(), b = once.save();
-    ASSERT_TRUE(test::same_bits(a, b)) << "after " << gather.step_count() << " steps";
-    EXPECT_GT(a.springs.size() / 3, 20u) << "too few contacts with history";
+    // Pair-once advances the springs in its pair rows only; every reader of the per-slot springs
+    // must see them written back. Each chunk asks a different reader first.
+    auto compare_diagnostics = [&] {
+      // The elastic energy reads both sides' springs.
+      const std::vector<Diagnostics> da = gather.diagnostics(), db = once.diagnostics();
+      ASSERT_EQ(da.size(), db.size());
+      for (std::size_t s = 0; s < da.size(); ++s) {
+        EXPECT_EQ(std::memcmp(&da[s].elastic, &db[s].elastic, sizeof(double)), 0) << "system " << s;
+        EXPECT_EQ(da[s].contacts, db[s].contacts) << "system " << s;
+      }
+    };
+    auto compare_saves = [&] {
+      const EngineState a = gather.save(), b = once.save();
+      ASSERT_TRUE(test::same_bits(a, b)) << "after " << gather.step_count() << " steps";
+      EXPECT_GT(a.springs.size() / 3, 20u) << "too few contacts with history";
+    };
+    auto compare_profiles = [&] {
+      const std::vector<double> pa = profile(gather), pb = profile(once);
+      ASSERT_EQ(pa.size(), pb.size());
+      EXPECT_EQ(std::memcmp(pa.data(), pb.data(), pa.size() * sizeof(double)), 0) << "stress profiles differ";
+    };
+    if (chunk == 0) compare_profiles();
+    if (chunk == 1) compare_saves();
+    compare_diagnostics();
+    compare_saves();
+    compare_profiles();
   }
   EXPECT_GT(gather.rebuild_count(), 2);
 }
