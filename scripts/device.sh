@@ -14,7 +14,9 @@
 #                                  SEGFORCE_TEST_TIMEOUT (300), SEGFORCE_NCU (0),
 #                                  SEGFORCE_SAVE_BUILD (0), SEGFORCE_SKIP_BUILD (0),
 #                                  SEGFORCE_CAMPAIGN (0: 1 runs the Fig. 3a batch benchmark
-#                                  of bench/README.md, batched and one by one, after the build)
+#                                  of bench/README.md, batched and one by one, after the build;
+#                                  SEGFORCE_CAMPAIGN_VARIANTS="_ _pairs _skin25" runs the batched
+#                                  bench with each variant file bench/campaign_fig3a<v>.toml)
 #
 # The GPU machine is expected to have nvcc at /usr/local/cuda, CMake, g++, HDF5 and Eigen
 # (see bench/README.md); everything else travels in .device/.
@@ -92,10 +94,14 @@ case "$cmd" in
       [ "${SEGFORCE_CAMPAIGN:-0}" = 1 ] || return 0
       local exe=build/cuda/segforce
       sed 's#out/bench/fig3a.h5#out/bench/fig3a_single.h5#' bench/campaign_fig3a.toml >bench/campaign_fig3a_single.toml
-      capped 300 "$exe" campaign bench/campaign_fig3a.toml --batch 512 --batch-particles 40000000 -q \
-        >"$out/campaign-batched.log" 2>&1
-      echo "campaign batched: rc $? at $(elapsed) s"
-      grep -E 'phase|^campaign|batch [0-9]' "$out/campaign-batched.log" | head -20
+      local v
+      for v in ${SEGFORCE_CAMPAIGN_VARIANTS:-_}; do  # _: bench/campaign_fig3a.toml; _pairs, _skin25: its variants
+        [ "$v" = _ ] && v=
+        capped 300 "$exe" campaign "bench/campaign_fig3a$v.toml" --batch 512 --batch-particles 40000000 -q \
+          >"$out/campaign-batched$v.log" 2>&1
+        echo "campaign batched$v: rc $? at $(elapsed) s"
+        grep -E 'phase|^campaign|batch [0-9]' "$out/campaign-batched$v.log" | head -20
+      done
       capped 150 "$exe" campaign bench/campaign_fig3a_single.toml --batch 1 --shard 1/55 -q \
         >"$out/campaign-single.log" 2>&1
       echo "campaign one by one: rc $? at $(elapsed) s"
