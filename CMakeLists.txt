@@ -58,6 +58,23 @@ elseif(_dirty)
   set(SEGFORCE_GIT_COMMIT "${SEGFORCE_GIT_COMMIT}-dirty")
 endif()
 configure_file(host/version.hpp.in ${CMAKE_BINARY_DIR}/generated/segforce/version.hpp @ONLY)
+# Re-stamp when the checkout moves: a commit, a checkout or a `git add` re-runs this configure
+# step at the next build (edits not yet added to the index do not; the stamp is that of the last
+# configure).
+if(EXISTS "${CMAKE_SOURCE_DIR}/.git/HEAD")
+  set(_git_stamp_deps "${CMAKE_SOURCE_DIR}/.git/HEAD")
+  file(READ "${CMAKE_SOURCE_DIR}/.git/HEAD" _git_head)
+  if(_git_head MATCHES "^ref: ([^\n]+)")
+    string(STRIP "${CMAKE_MATCH_1}" _git_ref)
+    if(EXISTS "${CMAKE_SOURCE_DIR}/.git/${_git_ref}")
+      list(APPEND _git_stamp_deps "${CMAKE_SOURCE_DIR}/.git/${_git_ref}")
+    endif()
+  endif()
+  if(EXISTS "${CMAKE_SOURCE_DIR}/.git/index")
+    list(APPEND _git_stamp_deps "${CMAKE_SOURCE_DIR}/.git/index")
+  endif()
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${_git_stamp_deps})
+endif()
 
 add_library(segforce_warnings INTERFACE)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang" AND NOT SEGFORCE_BACKEND STREQUAL "cuda")
