@@ -116,6 +116,12 @@ template <class V>
 KOKKOS_INLINE_FUNCTION Vec3 row3(const V& v, slot_t k, int at) {
   return Vec3(v(k, at), v(k, at + 1), v(k, at + 2));
 }
+template <class V>
+KOKKOS_INLINE_FUNCTION void put3(const V& v, slot_t k, int at, const Vec3& a) {
+  v(k, at) = a.x;
+  v(k, at + 1) = a.y;
+  v(k, at + 2) = a.z;
+}
 
 // The pair-once scheme's pair pass: each pair from its owner's side, the law as the gather
 // kernel runs it (overlap first, Sync and Advance fixed at compile time), the spring read from
@@ -129,16 +135,10 @@ struct PairOncePairs {
   PairBuffer::SharedView out;
   PairBuffer::OwnView out_own;
 
-  template <class V>
-  KOKKOS_FORCEINLINE_FUNCTION static void put(const V& v, slot_t k, int at, const Vec3& a) {
-    v(k, at) = a.x;
-    v(k, at + 1) = a.y;
-    v(k, at + 2) = a.z;
-  }
   KOKKOS_FORCEINLINE_FUNCTION Vec3 spring(slot_t k) const { return row3(out_own, k, PairBuffer::kSpring); }
   KOKKOS_FORCEINLINE_FUNCTION void clear(slot_t k) const {  // forces and torques, not the spring
     for (int c = 0; c < PairBuffer::kSharedWidth; ++c) out(k, c) = 0.0;
-    put(out_own, k, PairBuffer::kTorqueI, Vec3());
+    put3(out_own, k, PairBuffer::kTorqueI, Vec3());
   }
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
@@ -157,15 +157,15 @@ struct PairOncePairs {
       double r2;
       if (!PairLaw::overlaps(kin, r2)) {  // the spring becomes +0.0, as each side's own
         clear(k + row);                   // evaluation leaves it
-        if (Advance && !is_positive_zero(spring(k + row))) put(out_own, k + row, PairBuffer::kSpring, Vec3());
+        if (Advance && !is_positive_zero(spring(k + row))) put3(out_own, k + row, PairBuffer::kSpring, Vec3());
         continue;
       }
       Vec3 s = spring(k + row);
       const PairForce pf = law.touching(a, j, kin, r2, mob_j, s, Sync, Advance);
-      put(out, k + row, PairBuffer::kForce, pf.force);
-      put(out, k + row, PairBuffer::kTorqueJ, pf.torque_j);
-      put(out_own, k + row, PairBuffer::kTorqueI, pf.torque);
-      if (Advance) put(out_own, k + row, PairBuffer::kSpring, s);
+      put3(out, k + row, PairBuffer::kForce, pf.force);
+      put3(out, k + row, PairBuffer::kTorqueJ, pf.torque_j);
+      put3(out_own, k + row, PairBuffer::kTorqueI, pf.torque);
+      if (Advance) put3(out_own, k + row, PairBuffer::kSpring, s);
     }
   }
 };
@@ -195,8 +195,7 @@ void springs_to_rows(const NeighborList& list, const PairBuffer& pairs) {
       "segforce::springs_to_rows", Kokkos::RangePolicy<ExecSpace>(0, static_cast<index_t>(offset.extent(0)) - 1),
       KOKKOS_LAMBDA(index_t i) {
         const slot_t row = shift(i);
-        for (slot_t k = owned(i); k < offset(i + 1); ++k)
-          for (int a = 0; a < 3; ++a) own(k + row, PairBuffer::kSpring + a) = hist(k, a);
+        for (slot_t k = owned(i); k < offset(i + 1); ++k) put3(own, k + row, PairBuffer::kSpring, load(hist, k));
       });
 }
 

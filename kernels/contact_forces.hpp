@@ -73,10 +73,10 @@ struct ForceParams {
 
 // `pairs` null: the gather scheme; else the pair-once scheme (needs build_pair_links, a buffer for
 // list.slots / 2 pairs whose springs springs_to_rows has filled; it reads and advances the
-// springs there and leaves list.xi as it was). With `kick_dt` > 0 the pair-once scheme also does the second half kick
-// of a step of kick_dt (kernels/integrate.hpp) in its gather pass, each particle's as soon as
-// its force is summed; the gather scheme cannot (its kernel reads the partners' velocities).
-// Returns whether it kicked.
+// springs there and leaves list.xi as it was). With `kick_dt` > 0 the pair-once scheme also does
+// the second half kick of a step of kick_dt (kernels/integrate.hpp) in its gather pass, each
+// particle's as soon as its force is summed; the gather scheme cannot (its kernel reads the
+// partners' velocities). Returns whether it kicked.
 bool compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
                     const ControlView& control, const ForceParams& params, bool advance_springs = true,
                     const PairBuffer* pairs = nullptr, double kick_dt = 0);

@@ -8,7 +8,6 @@
 #include <Kokkos_Core.hpp>
 #include <gtest/gtest.h>
 
-#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <string>

@@ -18,6 +18,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <functional>
 #include <random>
 #include <string>
 #include <vector>
@@ -278,11 +279,8 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
       ASSERT_EQ(pa.size(), pb.size());
       EXPECT_EQ(std::memcmp(pa.data(), pb.data(), pa.size() * sizeof(double)), 0) << "stress profiles differ";
     };
-    if (chunk == 0) compare_profiles();
-    if (chunk == 1) compare_saves();
-    compare_diagnostics();
-    compare_saves();
-    compare_profiles();
+    const std::function<void()> readers[3] = {compare_profiles, compare_saves, compare_diagnostics};
+    for (int r = 0; r < 3; ++r) readers[(chunk + r) % 3]();
   }
   EXPECT_GT(gather.rebuild_count(), 2);
 }

@@ -22,6 +22,7 @@
 #include <chrono>
 #include <cerrno>
 #include <csignal>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -339,6 +340,18 @@ TEST(Faults, SigtermStopsAnIntruderRunWithACheckpointAndTheCommandLineContinuesI
                "settle_in_time = 0.01\nmeasure_time = 1000\ntarget_rel_error = 0\n";
       },
       "continue with: segforce run CASE --restart CKPT", "intruder");
+}
+
+// The fixed temporary names above are safe under `ctest -j` only because every test process has
+// a folder of its own (reference: the contract of tests/main.cpp): TMPDIR, and so
+// temp_directory_path(), is segforce_tests_<pid>, an existing folder.
+TEST(TestHarness, EachTestProcessHasItsOwnTemporaryFolder) {
+  const fs::path tmp = fs::temp_directory_path();
+  EXPECT_EQ(tmp.filename().string(), "segforce_tests_" + std::to_string(getpid()));
+  EXPECT_TRUE(fs::is_directory(tmp));
+  const char* env = std::getenv("TMPDIR");
+  ASSERT_NE(env, nullptr);
+  EXPECT_EQ(fs::path(env), tmp);
 }
 
 }  // namespace
