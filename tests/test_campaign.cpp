@@ -303,6 +303,60 @@ TEST(CampaignShard, ShardsAreDisjointAndCoverTheCampaign) {
   EXPECT_NE(slurm.find("out/s.shard-4-of-4.h5"), std::string::npos) << slurm;  // the merge line
 }
 
+// Batches by lid speed: a batched engine rebuilds its neighbour list whenever any sphere of any
+// system has moved half the skin, so its fastest lid (u_w = gammadot H) sets that pace for all.
+// Members whose lid speeds differ by more than --batch-speed-ratio (default 1.5) are planned into
+// different batches. Reference: the lid speeds of the members, gammadot 10, 12 and 40 1/s in
+// one cell (ratios 1.2, 3.3 and 4 between them).
+TEST(CampaignBatches, MembersWhoseLidSpeedsDifferGoToDifferentBatches) {
+  const fs::path dir = fresh_dir("speeds");
+  const Campaign c = write_and_read(
+      dir, "[campaign]\nname = \"speeds\"\noutput = \"" + (dir / "table.h5").string() +
+               "\"\n[[sweep]]\nR = [2]\ngammadot = [10, 40, 12]\n" + std::string(kTinyBase));
+  ASSERT_EQ(c.members.size(), 3u);
+  const auto batches = [&](double ratio, std::string* log = nullptr) {
+    segforce::CampaignOptions o;
+    o.max_members = 16;
+    o.progress = false;
+    o.dry_run = true;
+    o.speed_ratio = ratio;
+    std::FILE* f = std::tmpfile();
+    o.log = f;
+    const segforce::CampaignRun r = segforce::run_campaign(c, o);
+    if (log) {
+      std::rewind(f);
+      char buf[512];
+      while (std::fgets(buf, sizeof buf, f)) *log += buf;
+    }
+    std::fclose(f);
+    return r.batches;
+  };
+  std::string log;
+  EXPECT_EQ(batches(1.5, &log), 2u) << log;  // {10, 12} and {40}
+  EXPECT_EQ(occurrences(log, "batch 1: 2 members"), 1u) << log;
+  EXPECT_EQ(occurrences(log, "batch 2: 1 member"), 1u) << log;
+  EXPECT_EQ(batches(1.1), 3u);
+  EXPECT_EQ(batches(3.3), 2u);  // 40 / 12 = 3.33 > 3.3
+  EXPECT_EQ(batches(4.0), 1u);  // 40 / 10 = 4
+  EXPECT_EQ(batches(1e300), 1u);
+  EXPECT_THROW(batches(0.5), CaseError);
+  EXPECT_THROW(batches(std::nan("")), CaseError);
+  // The command line refuses a ratio below 1 or not a number, naming the option; nothing runs.
+  std::ofstream(dir / "campaign.toml") << "[campaign]\nname = \"speeds\"\noutput = \"" + (dir / "table.h5").string() +
+                                              "\"\n[[sweep]]\nR = [2]\ngammadot = [10, 40, 12]\n" + kTinyBase;
+  const std::string base = std::string(SEGFORCE_EXE) + " campaign " + (dir / "campaign.toml").string() + " --dry-run";
+  for (const char* bad : {"0.5", "abc", "1.5x", "inf"}) {
+    std::string out;
+    EXPECT_NE(shell(base + " --batch-speed-ratio " + bad, &out), 0) << bad;
+    EXPECT_NE(out.find("--batch-speed-ratio " + std::string(bad) + ": expected a number >= 1"), std::string::npos)
+        << bad << ":\n" << out;
+  }
+  std::string out;
+  ASSERT_EQ(shell(base + " --batch-speed-ratio 4", &out), 0) << out;
+  EXPECT_NE(out.find("to run in 1 batch "), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
+}
+
 // --- Runs ----------------------------------------------------------------------------------
 
 // The full campaign batched (all three members in one engine, one shared phase A) against its

@@ -111,8 +111,14 @@ struct Plan {
   std::vector<std::vector<std::size_t>> batches;  // member indices
 };
 
+// The lid speed u_w = gammadot H of a member, m/s. The neighbour list of a batched engine is rebuilt
+// whenever any sphere of any of its systems has moved half the skin, and the fastest lid sets that
+// pace for the whole batch; members whose lid speeds differ by more than the speed ratio therefore
+// go to different batches (bench/RESULTS.md, "Batches by lid speed").
+double lid_speed(const ShearCase& c) { return c.gammadot * c.height_d * c.bed.d; }
+
 Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<IntruderCase>& cases, std::size_t max_members,
-                  long max_particles) {
+                  long max_particles, double speed_ratio) {
   std::vector<std::size_t> order = todo;
   std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
     return bed_key(cases[a].shear) < bed_key(cases[b].shear);
@@ -120,25 +126,33 @@ Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<Intrud
   Plan p;
   std::vector<long> particles;
   std::vector<std::set<double>> frictions;
+  std::vector<double> u_lo, u_hi;  // per batch: slowest and fastest lid
   for (std::size_t m : order) {
     const long n = cases[m].shear.particles;
+    const double u = lid_speed(cases[m].shear);
     std::size_t b = 0;
     for (; b < p.batches.size(); ++b) {
       const IntruderCase& first = cases[p.batches[b].front()];
       std::set<double> f = frictions[b];
       f.insert(cases[m].friction);
+      const double lo = std::min(u_lo[b], u), hi = std::max(u_hi[b], u);
+      const bool speeds_fit = hi <= lo * speed_ratio || hi == lo;  // hi == lo: both at rest too
       if (can_share_engine(first.shear, cases[m].shear) && p.batches[b].size() < max_members &&
-          particles[b] + n <= max_particles && f.size() <= static_cast<std::size_t>(kMaxMaterials - 1))
+          particles[b] + n <= max_particles && f.size() <= static_cast<std::size_t>(kMaxMaterials - 1) && speeds_fit)
         break;
     }
     if (b == p.batches.size()) {
       p.batches.emplace_back();
       particles.push_back(0);
       frictions.emplace_back();
+      u_lo.push_back(u);
+      u_hi.push_back(u);
     }
     p.batches[b].push_back(m);
     particles[b] += n;
     frictions[b].insert(cases[m].friction);
+    u_lo[b] = std::min(u_lo[b], u);
+    u_hi[b] = std::max(u_hi[b], u);
   }
   return p;
 }
@@ -213,7 +227,10 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
   }
   const std::size_t max_members = o.max_members ? o.max_members : (host_backend() ? 16 : 512);
   const long max_particles = o.max_particles ? o.max_particles : (host_backend() ? 400000L : 20000000L);
-  const Plan plan = plan_batches(todo, cases, max_members, max_particles);
+  if (!(o.speed_ratio >= 1.0))
+    throw CaseError("--batch-speed-ratio " + std::to_string(o.speed_ratio) +
+                    ": must be at least 1 (the fastest lid of a batch over its slowest)");
+  const Plan plan = plan_batches(todo, cases, max_members, max_particles, o.speed_ratio);
   std::fprintf(o.log, "campaign %s: %zu members, %zu in shard %d/%d, %zu done already, %zu to run in %zu batch%s "
                       "(at most %zu members, %ld spheres each)\n",
                c.name.c_str(), c.members.size(), run.in_shard, o.shard.k, o.shard.n, run.already_done, todo.size(),
@@ -226,13 +243,19 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         beds.insert(bed_key(cases[m].shear));
         n += cases[m].shear.particles;
       }
-      std::fprintf(o.log, "batch %zu: %zu members on %zu beds, ~%ld spheres, dt = %.4g s\n", b + 1,
-                   plan.batches[b].size(), beds.size(), n, cases[plan.batches[b].front()].shear.dt);
+      double u_lo = 1e300, u_hi = 0;
+      for (std::size_t m : plan.batches[b]) {
+        u_lo = std::min(u_lo, lid_speed(cases[m].shear));
+        u_hi = std::max(u_hi, lid_speed(cases[m].shear));
+      }
+      std::fprintf(o.log, "batch %zu: %zu members on %zu beds, ~%ld spheres, dt = %.4g s, lid %.3g-%.3g m/s\n", b + 1,
+                   plan.batches[b].size(), beds.size(), n, cases[plan.batches[b].front()].shear.dt, u_lo, u_hi);
       for (std::size_t m : plan.batches[b])
         std::fprintf(o.log, "  %s  %s  [%s]  %g x %g x %g d\n", c.members[m].name.c_str(),
                      describe(c.members[m], cases[m]).c_str(), c.members[m].label.c_str(), cases[m].length_d,
                      cases[m].width_d, cases[m].shear.height_d);
     }
+    run.batches = plan.batches.size();
     return run;
   }
   fs::create_directories(c.member_dir);
@@ -267,14 +290,18 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
     long batch_particles = 0;
     try {
       const auto ta = std::chrono::steady_clock::now();
-      const std::vector<ShearedBed> beds = shear_beds(bed_cases, progress);
+      long rebuilds_a = 0;
+      const std::vector<ShearedBed> beds = shear_beds(bed_cases, progress, {}, &rebuilds_a);
       long bed_spheres = 0;
       for (const ShearedBed& b : beds) bed_spheres += static_cast<long>(b.cell.spec.particles.size());
       const long steps_a = std::lround((bed_cases[0].settle_time + bed_cases[0].shear_time) / bed_cases[0].dt);
       const double wall_a = std::chrono::duration<double>(std::chrono::steady_clock::now() - ta).count();
       run.particle_steps += static_cast<long long>(bed_spheres) * steps_a;
-      std::fprintf(o.log, "  phase A (beds, no intruder): %zu systems, %ld spheres, %ld steps, %.1f s, %.3g particle-steps/s\n",
-                   beds.size(), bed_spheres, steps_a, wall_a, wall_a > 0 ? bed_spheres * double(steps_a) / wall_a : 0.0);
+      std::fprintf(o.log,
+                   "  phase A (beds, no intruder): %zu systems, %ld spheres, %ld steps, %ld rebuilds, %.1f s, "
+                   "%.3g particle-steps/s\n",
+                   beds.size(), bed_spheres, steps_a, rebuilds_a, wall_a,
+                   wall_a > 0 ? bed_spheres * double(steps_a) / wall_a : 0.0);
       std::fflush(o.log);
       const auto tb = std::chrono::steady_clock::now();
       std::vector<const IntruderCase*> cp;
@@ -325,8 +352,10 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
       run.particle_steps += static_cast<long long>(stats_b.particle_steps);
       progress.finish();
       std::fprintf(o.log,
-                   "  phase B (intruders): %zu systems, %ld spheres, %ld steps, %d repack%s, %.1f s, %.3g particle-steps/s\n",
-                   ms.size(), batch_particles, stats_b.steps, stats_b.repacks, stats_b.repacks == 1 ? "" : "s", wall_b,
+                   "  phase B (intruders): %zu systems, %ld spheres, %ld steps, %ld rebuilds, %d repack%s, %.1f s, "
+                   "%.3g particle-steps/s\n",
+                   ms.size(), batch_particles, stats_b.steps, stats_b.rebuilds, stats_b.repacks,
+                   stats_b.repacks == 1 ? "" : "s", wall_b,
                    wall_b > 0 ? stats_b.particle_steps / wall_b : 0.0);
       std::fflush(o.log);
     } catch (const IoError&) {

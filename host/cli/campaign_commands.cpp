@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <limits>
 #include <stdexcept>
+#include <string>
 #include <thread>
 #include <unistd.h>
 
@@ -99,6 +100,21 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
                         "with --gpus: restarts of a worker that dies before its shard is given up (default 3)");
   campaign_->add_option("--batch", batch_, "at most this many members per batched engine (1: one by one)");
   campaign_->add_option("--batch-particles", batch_particles_, "at most this many spheres per batched engine");
+  campaign_->add_option("--batch-speed-ratio", batch_speed_ratio_,
+                        "per batch, the fastest lid (gammadot H) over the slowest is at most this (>= 1; default 1.5)")
+      ->check(CLI::Validator(
+          [](std::string& v) {
+            double x = 0;
+            try {
+              std::size_t used = 0;
+              x = std::stod(v, &used);
+              if (used != v.size()) x = 0;
+            } catch (const std::exception&) {
+            }
+            return x >= 1.0 && std::isfinite(x) ? std::string()
+                                                : "--batch-speed-ratio " + v + ": expected a number >= 1";
+          },
+          "RATIO>=1"));
   campaign_->add_option("-o,--output", output_, "results table (default: campaign.output, .shard-K-of-N for a shard)");
   campaign_->add_flag("--dry-run", dry_run_, "list the members and the batches, run nothing");
   campaign_->add_flag("--collect", collect_, "write the table from the member files only, run nothing");
@@ -242,6 +258,8 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
     if (batch_ > 0) o.extra_args.insert(o.extra_args.end(), {"--batch", std::to_string(batch_)});
     if (batch_particles_ > 0)
       o.extra_args.insert(o.extra_args.end(), {"--batch-particles", std::to_string(batch_particles_)});
+    if (batch_speed_ratio_ > 0)
+      o.extra_args.insert(o.extra_args.end(), {"--batch-speed-ratio", std::to_string(batch_speed_ratio_)});
     o.table = campaign_table_path(c, Shard{}, output_);
     o.dry_run = dry_run_;
     if (o.workers < requested)
@@ -302,6 +320,7 @@ int CampaignCommands::run_campaign() const {
   o.shard = parse_shard(shard_);
   o.max_members = batch_;
   o.max_particles = batch_particles_;
+  if (batch_speed_ratio_ > 0) o.speed_ratio = batch_speed_ratio_;
   o.progress = !quiet_;
   o.dry_run = dry_run_;
   o.output = output_;

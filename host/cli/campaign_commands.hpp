@@ -35,6 +35,7 @@ class CampaignCommands {
   std::vector<std::string> merge_, tables_, fix_;
   std::size_t batch_ = 0;
   long batch_particles_ = 0;
+  double batch_speed_ratio_ = 0;  // 0: CampaignOptions::speed_ratio
   int slurm_ = 0;
   bool dry_run_ = false, collect_ = false, quiet_ = false, all_friction_ = false, json_ = false;
   double R_ = 0, R_rho_ = 0, phi_ = 0;

@@ -298,7 +298,8 @@ bool can_share_engine(const ShearCase& a, const ShearCase& b) {
          std::max(1L, steps(a.profile_interval, a.dt)) == std::max(1L, steps(b.profile_interval, b.dt));
 }
 
-std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress, const PhaseHooks& hooks) {
+std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress, const PhaseHooks& hooks,
+                                   long* rebuilds) {
   if (beds.empty()) return {};
   const ProfileRegion region("segforce::shear_beds (phase A)");
   const ShearCase& s0 = beds.front();
@@ -394,6 +395,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
     }
     if (hooks.after_step) hooks.after_step(a, a.step_count(), a.time(), save);
   }
+  if (rebuilds) *rebuilds = a.rebuild_count();
   const EngineState saved = a.save();  // host copy, gid order, for the beds' particle specs
   for (index_t s = 0; s < S; ++s) {
     out[s].error = p.errors[s];
@@ -616,9 +618,11 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   };
   for (long step = b->step_count(); step < max_steps && active > 0; ++step) {
     ctl.update(*b, s0.dt);
+    const long rebuilds_before = b->rebuild_count();
     b->step();
     if (stats) {
       ++stats->steps;
+      if (b->rebuild_count() != rebuilds_before) ++stats->rebuilds;
       stats->particle_steps += static_cast<double>(b->state().size());
     }
     bool sample_now = false, shells_now = false;

@@ -110,8 +110,9 @@ struct PhaseHooks {
 
 // Phase A for beds that can share an engine (throws std::invalid_argument otherwise). A bed whose
 // system fails gets `error` and the others go on.
+// `rebuilds`, if given, receives the engine's neighbour rebuilds over the phase.
 std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress,
-                                   const PhaseHooks& hooks = {});
+                                   const PhaseHooks& hooks = {}, long* rebuilds = nullptr);
 
 struct IntruderSeries {
   std::vector<double> time, z, contact_ratio;  // s (from the end of the settle-in), m, N_c / N_n
@@ -136,6 +137,7 @@ struct PhaseBStats {
   long steps = 0;
   double particle_steps = 0;
   int repacks = 0;
+  long rebuilds = 0;  // steps that rebuilt the neighbour list
 };
 
 std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCase*>& cases,
