@@ -15,7 +15,8 @@
 // pair-once runs ~1.4x as fast as gather since its pair pass runs the law as the gather kernel
 // does (overlap first, compile time flags) and its gather pass adds every slot without a branch.
 // So `automatic` is pair-once where the kernels run on the host (OpenMP, Serial) and gather on
-// GPUs, where pair-once is not measured yet (default_force_scheme()).
+// GPUs, where pair-once ran 2.5 times slower than gather on an H100 (1e5 packing: 2.7e8 against
+// 6.8e8 particle-steps/s; bench/RESULTS.md, "GPU") (default_force_scheme()).
 #include "kernels/hertz_mindlin.hpp"
 #include "kernels/neighbors.hpp"
 

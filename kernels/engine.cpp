@@ -598,7 +598,8 @@ std::size_t Engine::device_bytes() const {
   };
   return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
-         bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(index_of_gid_);
+         bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) +
+         bytes(index_of_gid_);
 }
 
 }  // namespace segforce

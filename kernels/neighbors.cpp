@@ -57,8 +57,12 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
   auto cell_of = bins.cell_of;
   auto order = bins.order;
   auto cell_start = bins.cell_start;
-  IndexView count(Kokkos::ViewAllocateWithoutInitializing("segforce::sort_by_cell::count"), ncells + 1);
-  IndexView slot(Kokkos::ViewAllocateWithoutInitializing("segforce::sort_by_cell::slot"), n);
+  if (bins.cell_count.extent(0) != static_cast<std::size_t>(ncells + 1))
+    bins.cell_count = IndexView(Kokkos::ViewAllocateWithoutInitializing("segforce::CellBins::cell_count"), ncells + 1);
+  if (bins.rank.extent(0) != static_cast<std::size_t>(n))
+    bins.rank = IndexView(Kokkos::ViewAllocateWithoutInitializing("segforce::CellBins::rank"), n);
+  auto count = bins.cell_count;
+  auto slot = bins.rank;
   Kokkos::deep_copy(count, 0);
 
   // Counting sort by cell; the order inside a cell comes out of atomics (arbitrary) and is

@@ -35,6 +35,10 @@ struct CellBins {
   IndexView large_prefix; // size N+1: number of large particles before sorted index i
   IndexView large_idx;    // indices of large particles, in sorted order
   Vec3View x_build;       // positions at the last rebuild
+  // Scratch of the counting sort, kept between rebuilds (allocated on first use): a device
+  // allocation and its free cost tens to hundreds of microseconds on a GPU, at every rebuild.
+  IndexView cell_count;   // per global cell (size ncells+1)
+  IndexView rank;         // per particle: its place among its cell's particles
   index_t ncells = 0;
 };
 

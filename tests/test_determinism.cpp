@@ -286,12 +286,14 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
 }
 
 // Reference: the documented meaning of `automatic` (docs/case-format.md, numerics.force_scheme):
-// pair-once on CPU builds, which is what the tests run on (OpenMP); gather only when asked.
-TEST(ForceSchemes, AutomaticIsPairOnceOnTheHostBackend) {
+// pair-once on CPU builds, which is what the tests run on (OpenMP), gather on GPU builds (where
+// pair-once measured 2.5 times slower: bench/RESULTS.md); gather whenever asked.
+TEST(ForceSchemes, AutomaticIsPairOnceOnTheHostBackendGatherOnADevice) {
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
   EngineConfig cfg;
   ASSERT_EQ(cfg.force_scheme, ForceScheme::automatic);
-  EXPECT_TRUE(Engine(cfg, mats, {pile_system()}).pair_once());
+  constexpr bool on_host = Kokkos::SpaceAccessibility<Kokkos::HostSpace, ExecSpace::memory_space>::accessible;
+  EXPECT_EQ(Engine(cfg, mats, {pile_system()}).pair_once(), on_host);
   cfg.force_scheme = ForceScheme::gather;
   EXPECT_FALSE(Engine(cfg, mats, {pile_system()}).pair_once());
 }
