@@ -13,6 +13,7 @@
 #include "host/campaign/campaign.hpp"
 #include "host/campaign/runner.hpp"
 #include "host/io/summary.hpp"
+#include "host/run/kokkos_init.hpp"
 
 #include <gtest/gtest.h>
 
@@ -585,10 +586,19 @@ void expect_every_member_once(const Campaign& c, const ResultsTable& t) {
   EXPECT_EQ(files, c.members.size());
 }
 
+// The worker tests start two worker processes (--gpus 2) and name the CPU backend's limits (up to
+// 64 workers sharing the cores, `all` = 1). A device build gives each worker its own device, so
+// there they need two visible devices (on the one-GPU test machine --gpus 2 is refused, as it
+// should be) and are skipped otherwise.
+#define SKIP_WITHOUT_TWO_WORKERS()                                                                    \
+  if (!segforce::host_backend() && segforce::visible_device_count() < 2)                              \
+  GTEST_SKIP() << "--gpus 2 needs two visible devices on a device build (or the CPU backend)"
+
 // The table of `--gpus 2` equals the one-process table, every value bit for bit but the batch
 // bookkeeping (the workers batch their shards: 2 + 1 members instead of 3); run again, it resumes
 // with nothing to do.
 TEST(CampaignWorkers, TwoWorkersGiveTheOneProcessTable) {
+  SKIP_WITHOUT_TWO_WORKERS();
   auto one_process = one_process_table();
   const fs::path dir = fresh_dir("gpus2");
   const Campaign c = write_and_read(dir, worker_campaign(dir));
@@ -635,6 +645,7 @@ TEST(CampaignWorkers, TwoWorkersGiveTheOneProcessTable) {
 // mid-batch: the parent restarts it, the restart reads the finished member and runs the other,
 // and the merged table has every member once and equals the one-process table.
 TEST(CampaignWorkers, AWorkerThatDiesIsRestartedAndItsShardResumes) {
+  SKIP_WITHOUT_TWO_WORKERS();
   auto one_process = one_process_table();
   const fs::path dir = fresh_dir("die");
   const Campaign c = write_and_read(dir, worker_campaign(dir));
@@ -662,6 +673,7 @@ TEST(CampaignWorkers, AWorkerThatDiesIsRestartedAndItsShardResumes) {
 // the merged table (written from the member files), its cut-off one is pending, the exit status
 // is 4 and the parent names the worker's log.
 TEST(CampaignWorkers, AWorkerOutOfRestartsIsGivenUpKeepingItsFinishedMembers) {
+  SKIP_WITHOUT_TWO_WORKERS();
   const fs::path dir = fresh_dir("give_up");
   const Campaign c = write_and_read(dir, worker_campaign(dir));
   std::string out;
@@ -682,6 +694,7 @@ TEST(CampaignWorkers, AWorkerOutOfRestartsIsGivenUpKeepingItsFinishedMembers) {
 
 // SIGTERM to the parent reaches the workers; the parent says how to resume, and that resumes.
 TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
+  SKIP_WITHOUT_TWO_WORKERS();
   const fs::path dir = fresh_dir("stop");
   const Campaign c = write_and_read(dir, worker_campaign(dir));
   const std::string file = (dir / "campaign.toml").string(), log = (dir / "parent.log").string();
@@ -717,6 +730,7 @@ TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
 // Bad --gpus values and combinations: refused before anything runs, naming the option and what
 // is allowed.
 TEST(CampaignWorkers, RefusesBadGpusNamingTheAllowedRange) {
+  if (!segforce::host_backend()) GTEST_SKIP() << "the messages checked name the CPU backend's range (1 to 64)";
   const fs::path dir = fresh_dir("gpus_bad");
   const Campaign c = write_and_read(dir, worker_campaign(dir));
   const std::string base = std::string(SEGFORCE_EXE) + " campaign " + (dir / "campaign.toml").string();
