@@ -117,9 +117,10 @@ case "$cmd" in
       echo "bench batch $s x 1e4: rc $? at $(elapsed) s"
     done
     if [ "${SEGFORCE_NCU:-0}" = 1 ] && command -v ncu >/dev/null; then
-      # Kokkos kernels are named after the lambda's enclosing function in the demangled name.
+      # Kokkos kernels are named after the lambda's enclosing function in the demangled name; the
+      # force kernel is a functor, GatherForces (ncu matched no kernel with compute_forces).
       # Skip the settling (about 6200 steps at 1e5) so that the kernels seen run on the packing.
-      for k in compute_forces kick_drift build_neighbor_list; do
+      for k in GatherForces kick_drift build_neighbor_list; do
         skip=7000
         [ "$k" = build_neighbor_list ] && skip=10  # rebuilds are rare: an early one
         capped 90 ncu --clock-control none --kernel-name-base demangled -k "regex:$k" --launch-skip "$skip" \

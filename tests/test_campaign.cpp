@@ -307,15 +307,16 @@ TEST(CampaignShard, ShardsAreDisjointAndCoverTheCampaign) {
 // Batches by lid speed: a batched engine rebuilds its neighbour list whenever any sphere of any
 // system has moved half the skin, so its fastest lid (u_w = gammadot H) sets that pace for all.
 // Members whose lid speeds differ by more than --batch-speed-ratio (default 1.5) are planned into
-// different batches. Reference: the lid speeds of the members, gammadot 10, 12 and 40 1/s in
-// one cell (ratios 1.2, 3.3 and 4 between them).
+// different batches. Reference: the ratios of the members' gammadot in one cell (same H and d).
 TEST(CampaignBatches, MembersWhoseLidSpeedsDifferGoToDifferentBatches) {
   const fs::path dir = fresh_dir("speeds");
-  const Campaign c = write_and_read(
-      dir, "[campaign]\nname = \"speeds\"\noutput = \"" + (dir / "table.h5").string() +
-               "\"\n[[sweep]]\nR = [2]\ngammadot = [10, 40, 12]\n" + std::string(kTinyBase));
-  ASSERT_EQ(c.members.size(), 3u);
-  const auto batches = [&](double ratio, std::string* log = nullptr) {
+  const auto text = [&](const std::string& gammadots, const std::string& Rs = "2") {
+    return "[campaign]\nname = \"speeds\"\noutput = \"" + (dir / "table.h5").string() +
+           "\"\n[[sweep]]\nR = [" + Rs + "]\ngammadot = [" + gammadots + "]\n" + std::string(kTinyBase);
+  };
+  const auto batches = [&](const std::string& gammadots, double ratio, std::string* log = nullptr,
+                           const std::string& Rs = "2") {
+    const Campaign c = segforce::read_campaign_text(text(gammadots, Rs), (dir / "speeds.toml").string());
     segforce::CampaignOptions o;
     o.max_members = 16;
     o.progress = false;
@@ -330,32 +331,43 @@ TEST(CampaignBatches, MembersWhoseLidSpeedsDifferGoToDifferentBatches) {
       while (std::fgets(buf, sizeof buf, f)) *log += buf;
     }
     std::fclose(f);
+    EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
     return r.batches;
   };
   std::string log;
-  EXPECT_EQ(batches(1.5, &log), 2u) << log;  // {10, 12} and {40}
+  EXPECT_EQ(batches("10, 40, 12", 1.5, &log), 2u) << log;  // {10, 12} and {40}
   EXPECT_EQ(occurrences(log, "batch 1: 2 members"), 1u) << log;
   EXPECT_EQ(occurrences(log, "batch 2: 1 member"), 1u) << log;
-  EXPECT_EQ(batches(1.1), 3u);
-  EXPECT_EQ(batches(3.3), 2u);  // 40 / 12 = 3.33 > 3.3
-  EXPECT_EQ(batches(4.0), 1u);  // 40 / 10 = 4
-  EXPECT_EQ(batches(1e300), 1u);
-  EXPECT_THROW(batches(0.5), CaseError);
-  EXPECT_THROW(batches(std::nan("")), CaseError);
+  EXPECT_EQ(batches("10, 40, 12", 1.1), 3u);   // 12 / 10 = 1.2 > 1.1
+  EXPECT_EQ(batches("10, 40, 12", 4.0), 1u);   // 40 / 10 = 4
+  EXPECT_EQ(batches("10, 40, 12", 1e300), 1u);
+  EXPECT_EQ(batches("12, 40", 3.3), 2u);       // 40 / 12 = 3.33
+  EXPECT_EQ(batches("12, 40", 3.34), 1u);
+  EXPECT_EQ(batches("10, 15", 1.5), 1u);       // exactly the ratio: together
+  EXPECT_EQ(batches("60, 90", 1.5), 1u);       // the same, where gammadot H rounds up
+  EXPECT_EQ(batches("10, 15", 1.49), 2u);
+  EXPECT_EQ(batches("0", 1.5, nullptr, "1.5, 2"), 1u);  // resting lids together,
+  EXPECT_EQ(batches("0, 10", 1e300), 2u);      // and never with moving ones (docs/campaigns.md)
+  EXPECT_THROW(batches("10", 0.5), CaseError);
+  EXPECT_THROW(batches("10", std::nan("")), CaseError);
   // The command line refuses a ratio below 1 or not a number, naming the option; nothing runs.
-  std::ofstream(dir / "campaign.toml") << "[campaign]\nname = \"speeds\"\noutput = \"" + (dir / "table.h5").string() +
-                                              "\"\n[[sweep]]\nR = [2]\ngammadot = [10, 40, 12]\n" + kTinyBase;
+  std::ofstream(dir / "campaign.toml") << text("10, 40, 12");
   const std::string base = std::string(SEGFORCE_EXE) + " campaign " + (dir / "campaign.toml").string() + " --dry-run";
   for (const char* bad : {"0.5", "abc", "1.5x", "inf"}) {
     std::string out;
     EXPECT_NE(shell(base + " --batch-speed-ratio " + bad, &out), 0) << bad;
-    EXPECT_NE(out.find("--batch-speed-ratio " + std::string(bad) + ": expected a number >= 1"), std::string::npos)
+    EXPECT_NE(out.find("--batch-speed-ratio: expected a number >= 1, got " + std::string(bad)), std::string::npos)
         << bad << ":\n" << out;
   }
   std::string out;
   ASSERT_EQ(shell(base + " --batch-speed-ratio 4", &out), 0) << out;
   EXPECT_NE(out.find("to run in 1 batch "), std::string::npos) << out;
-  EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
+  // --gpus passes the ratio on to its workers as given (not rounded to 6 decimals)
+  if (segforce::host_backend() || segforce::visible_device_count() >= 2) {
+    ASSERT_EQ(shell(base + " --gpus 2 --batch-speed-ratio 1.23456789", &out), 0) << out;
+    EXPECT_EQ(occurrences(out, "--batch-speed-ratio 1.23456789"), 2u) << out;  // both workers
+  }
+  EXPECT_FALSE(fs::exists(dir / "table_members")) << "a dry run ran something";
 }
 
 // --- Runs ----------------------------------------------------------------------------------
@@ -591,8 +603,10 @@ void expect_every_member_once(const Campaign& c, const ResultsTable& t) {
 // there they need two visible devices (on the one-GPU test machine --gpus 2 is refused, as it
 // should be) and are skipped otherwise.
 #define SKIP_WITHOUT_TWO_WORKERS()                                                                    \
-  if (!segforce::host_backend() && segforce::visible_device_count() < 2)                              \
-  GTEST_SKIP() << "--gpus 2 needs two visible devices on a device build (or the CPU backend)"
+  do {                                                                                                \
+    if (!segforce::host_backend() && segforce::visible_device_count() < 2)                            \
+      GTEST_SKIP() << "--gpus 2 needs two visible devices on a device build (or the CPU backend)";    \
+  } while (0)
 
 // The table of `--gpus 2` equals the one-process table, every value bit for bit but the batch
 // bookkeeping (the workers batch their shards: 2 + 1 members instead of 3); run again, it resumes

@@ -8,6 +8,7 @@
 //    force sums run over gid-ordered slots and its reductions over gid-ordered chunks that
 //    start at the system's first gid, so nothing of the other systems (nor the batch's
 //    rebuild schedule, which follows the fastest system) may change a single bit.
+#include "host/run/kokkos_init.hpp"
 #include "tests/restart_support.hpp"
 #include "tests/test_support.hpp"
 
@@ -292,8 +293,7 @@ TEST(ForceSchemes, AutomaticIsPairOnceOnTheHostBackendGatherOnADevice) {
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
   EngineConfig cfg;
   ASSERT_EQ(cfg.force_scheme, ForceScheme::automatic);
-  constexpr bool on_host = Kokkos::SpaceAccessibility<Kokkos::HostSpace, ExecSpace::memory_space>::accessible;
-  EXPECT_EQ(Engine(cfg, mats, {pile_system()}).pair_once(), on_host);
+  EXPECT_EQ(Engine(cfg, mats, {pile_system()}).pair_once(), host_backend());  // host/run/kokkos_init.hpp
   cfg.force_scheme = ForceScheme::gather;
   EXPECT_FALSE(Engine(cfg, mats, {pile_system()}).pair_once());
 }

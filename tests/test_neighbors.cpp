@@ -9,6 +9,7 @@
 //  - a spring starts from zero and is reset to zero when the contact ends (Hertz-Mindlin with
 //    tangential history, LIGGGHTS `tangential history`; kernels/hertz_mindlin.hpp), and the two
 //    sides of a contact carry exact negatives of each other.
+#include "bench/kokkos_counts.hpp"
 #include "tests/test_support.hpp"
 
 #include <gtest/gtest.h>
@@ -334,6 +335,27 @@ TEST(NeighborHistory, SpringsSurviveForcedRebuildsBitwise) {
     }
     EXPECT_GT(a.rebuild_count(), b.rebuild_count() + c.steps / 2) << c.name;
     EXPECT_GE(max_springs, 2) << c.name << ": no loaded tangential springs to carry";
+  }
+}
+
+// A rebuild of an engine whose sizes do not change allocates no device memory: the sort's
+// scratch and the lists are kept (on a GPU every allocation and free costs tens to hundreds of
+// microseconds, and a sheared batch rebuilds every few steps). Reference: Kokkos Tools'
+// allocation callback (bench/kokkos_counts.hpp) counts every View allocation.
+TEST(NeighborHistory, RebuildsOfAnUnchangedEngineAllocateNothing) {
+  const double d = 0.005;
+  EngineConfig cfg;
+  cfg.dt = 1e-5;
+  const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
+  for (ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once}) {
+    cfg.force_scheme = scheme;
+    Engine e(cfg, mats, {sliding_pile(d, 6, 3, 3)});
+    e.step();
+    e.force_rebuild();  // list sizes settle
+    KokkosCounter counter;
+    for (int k = 0; k < 3; ++k) e.force_rebuild();
+    EXPECT_EQ(counter.counts().allocations, 0) << (scheme == ForceScheme::gather ? "gather" : "pair-once");
+    EXPECT_GT(counter.counts().launches, 3 * 10) << "the rebuilds ran";
   }
 }
 

@@ -136,7 +136,9 @@ Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<Intrud
       std::set<double> f = frictions[b];
       f.insert(cases[m].friction);
       const double lo = std::min(u_lo[b], u), hi = std::max(u_hi[b], u);
-      const bool speeds_fit = hi <= lo * speed_ratio || hi == lo;  // hi == lo: both at rest too
+      // hi == lo: both at rest too; the relative 1e-12 keeps speeds exactly speed_ratio apart
+      // (gammadot 10 and 15, say) together whatever the rounding of gammadot H.
+      const bool speeds_fit = hi <= lo * speed_ratio * (1 + 1e-12) || hi == lo;
       if (can_share_engine(first.shear, cases[m].shear) && p.batches[b].size() < max_members &&
           particles[b] + n <= max_particles && f.size() <= static_cast<std::size_t>(kMaxMaterials - 1) && speeds_fit)
         break;

@@ -56,6 +56,17 @@ struct UsageError : std::invalid_argument {
   using std::invalid_argument::invalid_argument;
 };
 
+// A double in the fewest significant digits (15 to 17) that read back as the same number
+// (std::to_string keeps 6 decimals).
+std::string fmt_g17(double x) {
+  char buf[40];
+  for (int digits = 15; digits <= 17; ++digits) {
+    std::snprintf(buf, sizeof buf, "%.*g", digits, x);
+    if (std::strtod(buf, nullptr) == x) break;
+  }
+  return buf;
+}
+
 // --gpus all|N: the number of worker processes.
 int parse_gpus(const std::string& text) {
   const bool host = host_backend();
@@ -111,8 +122,8 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
               if (used != v.size()) x = 0;
             } catch (const std::exception&) {
             }
-            return x >= 1.0 && std::isfinite(x) ? std::string()
-                                                : "--batch-speed-ratio " + v + ": expected a number >= 1";
+            // CLI11 puts "--batch-speed-ratio: " in front of the message
+            return x >= 1.0 && std::isfinite(x) ? std::string() : "expected a number >= 1, got " + v;
           },
           "RATIO>=1"));
   campaign_->add_option("-o,--output", output_, "results table (default: campaign.output, .shard-K-of-N for a shard)");
@@ -259,7 +270,7 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
     if (batch_particles_ > 0)
       o.extra_args.insert(o.extra_args.end(), {"--batch-particles", std::to_string(batch_particles_)});
     if (batch_speed_ratio_ > 0)
-      o.extra_args.insert(o.extra_args.end(), {"--batch-speed-ratio", std::to_string(batch_speed_ratio_)});
+      o.extra_args.insert(o.extra_args.end(), {"--batch-speed-ratio", fmt_g17(batch_speed_ratio_)});
     o.table = campaign_table_path(c, Shard{}, output_);
     o.dry_run = dry_run_;
     if (o.workers < requested)
@@ -273,8 +284,8 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
                 t.count(kMemberPending), t.rows.size(), r.wall_s);
     for (const auto& n : r.conflicts)
       std::printf("  warning: %s finished in two tables with different results\n", n.c_str());
-    const std::string again = "segforce campaign " + file_ + " --gpus " + gpus_ +
-                              (output_.empty() ? "" : " -o " + output_);
+    std::string again = "segforce campaign " + file_ + " --gpus " + gpus_ + (output_.empty() ? "" : " -o " + output_);
+    for (const std::string& a : o.extra_args) again += " " + a;  // the batch options, as the workers got them
     if (r.stop_signal != 0) {
       std::fprintf(stderr, "segforce: campaign stopped by signal %d; finished members are kept; resume with: %s\n",
                    r.stop_signal, again.c_str());

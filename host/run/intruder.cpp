@@ -372,6 +372,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
   ProfileView acc("segforce::intruder::acc", S, nslab, profile::NCOL);
   auto acc_h = Kokkos::create_mirror_view(acc);
   ProfileView acc_scratch;  // accumulate_profiles' per-chunk rows, kept between samples
+  const long rebuilds_at_start = a.rebuild_count();  // the constructor's build, or the checkpoint's count
   for (long step = a.step_count(); step < n_settle + n_shear; ++step) {
     if (step == n_settle) ctl = bed_controller(true, lid_state(false), lid_state(true));  // the shear starts
     ctl.update(a, dt);
@@ -395,7 +396,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
     }
     if (hooks.after_step) hooks.after_step(a, a.step_count(), a.time(), save);
   }
-  if (rebuilds) *rebuilds = a.rebuild_count();
+  if (rebuilds) *rebuilds = a.rebuild_count() - rebuilds_at_start;  // steps that rebuilt, as phase B counts them
   const EngineState saved = a.save();  // host copy, gid order, for the beds' particle specs
   for (index_t s = 0; s < S; ++s) {
     out[s].error = p.errors[s];

@@ -110,7 +110,7 @@ struct PhaseHooks {
 
 // Phase A for beds that can share an engine (throws std::invalid_argument otherwise). A bed whose
 // system fails gets `error` and the others go on.
-// `rebuilds`, if given, receives the engine's neighbour rebuilds over the phase.
+// `rebuilds`, if given, receives the number of the phase's steps that rebuilt the neighbour list.
 std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress& progress,
                                    const PhaseHooks& hooks = {}, long* rebuilds = nullptr);
 
