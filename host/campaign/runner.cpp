@@ -109,6 +109,7 @@ void write_failure(const CampaignMember& m, const std::string& error, const std:
 
 struct Plan {
   std::vector<std::vector<std::size_t>> batches;  // member indices
+  std::vector<double> lid_lo, lid_hi;             // per batch: slowest and fastest lid, m/s
 };
 
 // The lid speed u_w = gammadot H of a member, m/s. The neighbour list of a batched engine is rebuilt
@@ -126,7 +127,6 @@ Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<Intrud
   Plan p;
   std::vector<long> particles;
   std::vector<std::set<double>> frictions;
-  std::vector<double> u_lo, u_hi;  // per batch: slowest and fastest lid
   for (std::size_t m : order) {
     const long n = cases[m].shear.particles;
     const double u = lid_speed(cases[m].shear);
@@ -135,10 +135,10 @@ Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<Intrud
       const IntruderCase& first = cases[p.batches[b].front()];
       std::set<double> f = frictions[b];
       f.insert(cases[m].friction);
-      const double lo = std::min(u_lo[b], u), hi = std::max(u_hi[b], u);
-      // hi == lo: both at rest too; the relative 1e-12 keeps speeds exactly speed_ratio apart
-      // (gammadot 10 and 15, say) together whatever the rounding of gammadot H.
-      const bool speeds_fit = hi <= lo * speed_ratio * (1 + 1e-12) || hi == lo;
+      const double lo = std::min(p.lid_lo[b], u), hi = std::max(p.lid_hi[b], u);
+      // The relative 1e-12 keeps speeds exactly speed_ratio apart (gammadot 10 and 15, say)
+      // together whatever the rounding of gammadot H; lids at rest (0 <= 0) batch together.
+      const bool speeds_fit = hi <= lo * speed_ratio * (1 + 1e-12);
       if (can_share_engine(first.shear, cases[m].shear) && p.batches[b].size() < max_members &&
           particles[b] + n <= max_particles && f.size() <= static_cast<std::size_t>(kMaxMaterials - 1) && speeds_fit)
         break;
@@ -147,14 +147,14 @@ Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<Intrud
       p.batches.emplace_back();
       particles.push_back(0);
       frictions.emplace_back();
-      u_lo.push_back(u);
-      u_hi.push_back(u);
+      p.lid_lo.push_back(u);
+      p.lid_hi.push_back(u);
     }
     p.batches[b].push_back(m);
     particles[b] += n;
     frictions[b].insert(cases[m].friction);
-    u_lo[b] = std::min(u_lo[b], u);
-    u_hi[b] = std::max(u_hi[b], u);
+    p.lid_lo[b] = std::min(p.lid_lo[b], u);
+    p.lid_hi[b] = std::max(p.lid_hi[b], u);
   }
   return p;
 }
@@ -245,13 +245,9 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         beds.insert(bed_key(cases[m].shear));
         n += cases[m].shear.particles;
       }
-      double u_lo = 1e300, u_hi = 0;
-      for (std::size_t m : plan.batches[b]) {
-        u_lo = std::min(u_lo, lid_speed(cases[m].shear));
-        u_hi = std::max(u_hi, lid_speed(cases[m].shear));
-      }
       std::fprintf(o.log, "batch %zu: %zu members on %zu beds, ~%ld spheres, dt = %.4g s, lid %.3g-%.3g m/s\n", b + 1,
-                   plan.batches[b].size(), beds.size(), n, cases[plan.batches[b].front()].shear.dt, u_lo, u_hi);
+                   plan.batches[b].size(), beds.size(), n, cases[plan.batches[b].front()].shear.dt, plan.lid_lo[b],
+                   plan.lid_hi[b]);
       for (std::size_t m : plan.batches[b])
         std::fprintf(o.log, "  %s  %s  [%s]  %g x %g x %g d\n", c.members[m].name.c_str(),
                      describe(c.members[m], cases[m]).c_str(), c.members[m].label.c_str(), cases[m].length_d,

@@ -58,7 +58,7 @@ struct UsageError : std::invalid_argument {
 
 // A double in the fewest significant digits (15 to 17) that read back as the same number
 // (std::to_string keeps 6 decimals).
-std::string fmt_g17(double x) {
+std::string shortest_exact(double x) {
   char buf[40];
   for (int digits = 15; digits <= 17; ++digits) {
     std::snprintf(buf, sizeof buf, "%.*g", digits, x);
@@ -270,7 +270,7 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
     if (batch_particles_ > 0)
       o.extra_args.insert(o.extra_args.end(), {"--batch-particles", std::to_string(batch_particles_)});
     if (batch_speed_ratio_ > 0)
-      o.extra_args.insert(o.extra_args.end(), {"--batch-speed-ratio", fmt_g17(batch_speed_ratio_)});
+      o.extra_args.insert(o.extra_args.end(), {"--batch-speed-ratio", shortest_exact(batch_speed_ratio_)});
     o.table = campaign_table_path(c, Shard{}, output_);
     o.dry_run = dry_run_;
     if (o.workers < requested)
