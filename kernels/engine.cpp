@@ -23,6 +23,19 @@ void map_gids(const GidView& gid, const IndexView& map, index_t n) {
       KOKKOS_LAMBDA(index_t i) { map(gid(i)) = i; });
 }
 
+// At a rebuild: D = 0, and H from the system's first rigid particle at its new rebuild position.
+// (A free function: CUDA's extended lambdas may not sit in a private member.)
+void reset_drift_frames(const DriftFrameView& frames, const IndexView& map, const Vec3View& x0, index_t nsystems) {
+  Kokkos::parallel_for(
+      "segforce::Engine::reset_frames", Kokkos::RangePolicy<ExecSpace>(0, nsystems), KOKKOS_LAMBDA(index_t s) {
+        DriftFrame& f = frames(s);
+        for (int k = 0; k < 2; ++k)
+          for (int a = 0; a < 3; ++a) f.shift[k][a] = 0.0;
+        const double h = f.rigid_gid >= 0 ? x0(map(f.rigid_gid), 2) - f.z_ref : 0.0;
+        f.inv_height = h > 0 ? 1.0 / h : 0.0;
+      });
+}
+
 std::string where(index_t s, std::size_t p) {
   return "system " + std::to_string(s) + ", particle " + std::to_string(p);
 }
@@ -44,6 +57,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   index_t n = 0;
   std::vector<double> r_bin(S), medians(S);
   std::vector<std::pair<gid_t, gid_t>> all_ranges, rigid_ranges, frozen_ranges, tether_ranges;
+  std::vector<DriftFrame> frames(S);
   for (index_t s = 0; s < S; ++s) {
     const SystemSpec& sp = systems[s];
     if (sp.particles.empty()) throw std::invalid_argument("Engine: system " + std::to_string(s) + " has no particles");
@@ -65,6 +79,15 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
       if (q.flags & FLAG_TETHERED) { if (tg0 < 0) tg0 = g; tg1 = g + 1; }
     }
     medians[s] = median(radii);
+    {
+      // The two largest radii of any mobility (walls included: they are partners too).
+      std::vector<double> top(radii);
+      std::partial_sort(top.begin(), top.begin() + std::min<std::size_t>(2, top.size()), top.end(), std::greater<>());
+      frames[s].reach = top[0] + (top.size() > 1 ? top[1] : top[0]);  // + skin, below
+      frames[s].z_ref = sp.lo[2];
+      frames[s].guard = 0.25 * std::min(sp.len[0], sp.len[1]);
+      frames[s].rigid_gid = config_.sheared_frame && rg0 >= 0 ? rg0 : -1;
+    }
     SystemGeometry g;
     for (int a = 0; a < 3; ++a) {
       g.lo[a] = sp.lo[a];
@@ -105,6 +128,15 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   }
   if (!(config_.skin > 0)) config_.skin = 0.2 * medians[0];
   size_cell_grids(geom_host_, r_bin, config_.skin);
+  frames_ = DriftFrameView("segforce::Engine::frames", S);
+  {
+    auto fh = Kokkos::create_mirror_view(frames_);
+    for (index_t s = 0; s < S; ++s) {
+      frames[s].reach += config_.skin;
+      fh(s) = frames[s];
+    }
+    Kokkos::deep_copy(frames_, fh);
+  }
 
   geom_ = GeometryView("segforce::Engine::geometry", S);
   control_ = ControlView("segforce::Engine::control", S);
@@ -207,15 +239,21 @@ void Engine::rebuild() {
     springs_to_rows(list_, pairs_);
   }
   map_gids(state_.gid, index_of_gid_, state_.size());
+  reset_frames();
   ++rebuilds_;
   Kokkos::Profiling::popRegion();
 }
 
+void Engine::reset_frames() {
+  reset_drift_frames(frames_, index_of_gid_, bins_.x_build, nsystems());
+  frame_read_ = 0;
+}
+
 void Engine::step() {
   const double dt = config_.dt;
-  const double moved2 = kick_drift(state_, geom_, control_, dt, bins_.x_build);
-  const double half_skin = 0.5 * config_.skin;
-  if (moved2 > half_skin * half_skin) rebuild();
+  const double worst = kick_drift(state_, geom_, control_, dt, bins_.x_build, frames_, frame_read_);
+  frame_read_ ^= 1;
+  if (worst > config_.skin) rebuild();
   if (!compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(), dt))
     kick(state_, dt);
   if (pair_once_) springs_in_slots_ = false;
@@ -454,7 +492,11 @@ EngineState systems_of(const EngineState& st, const std::vector<index_t>& keep) 
     out.spring_pairs.push_back(j);
     for (int a = 0; a < 3; ++a) out.springs.push_back(st.springs[3 * p + a]);
   }
-  for (index_t s : keep) out.controls.push_back(st.controls[static_cast<std::size_t>(s)]);
+  for (index_t s : keep) {
+    out.controls.push_back(st.controls[static_cast<std::size_t>(s)]);
+    if (st.frame_shift.size() == 3 * st.controls.size())
+      for (int a = 0; a < 3; ++a) out.frame_shift.push_back(st.frame_shift[3 * static_cast<std::size_t>(s) + a]);
+  }
   return out;
 }
 
@@ -491,6 +533,11 @@ EngineState Engine::save() const {
     }
   }
   st.controls = controls_host_;
+  {
+    const auto fr = to_host(frames_);
+    for (index_t s = 0; s < nsystems(); ++s)
+      for (int a = 0; a < 3; ++a) st.frame_shift.push_back(fr(s).shift[frame_read_][a]);
+  }
   return st;
 }
 
@@ -510,6 +557,8 @@ void Engine::restore(const EngineState& st) {
     refuse("spring pairs and springs differ in length");
   if (st.controls.size() != controls_host_.size())
     refuse(std::to_string(st.controls.size()) + " systems saved, " + std::to_string(nsystems()) + " here");
+  if (!st.frame_shift.empty() && st.frame_shift.size() != 3 * controls_host_.size())
+    refuse("the frame shifts do not hold 3 values per system");
   {
     const auto map = to_host(index_of_gid_);
     const auto sys = to_host(state_.system);
@@ -580,6 +629,13 @@ void Engine::restore(const EngineState& st) {
   rebuilds_ = st.rebuilds;
   controls_host_ = st.controls;
   push_controls();
+  // The wall's displacement since that rebuild (rebuild() set it to zero).
+  if (!st.frame_shift.empty()) {
+    auto fr = Kokkos::create_mirror_view_and_copy(HostSpace(), frames_);
+    for (index_t s = 0; s < nsystems(); ++s)
+      for (int a = 0; a < 3; ++a) fr(s).shift[frame_read_][a] = st.frame_shift[3 * s + a];
+    Kokkos::deep_copy(frames_, fr);
+  }
   // Every saved spring must have found its slot again (it does when x_build is the state's own).
   const EngineState check = save();
   if (check.spring_pairs != st.spring_pairs ||
@@ -599,7 +655,7 @@ std::size_t Engine::device_bytes() const {
   return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
          bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) +
-         bytes(index_of_gid_);
+         bytes(index_of_gid_) + bytes(frames_);
 }
 
 }  // namespace segforce

@@ -24,6 +24,11 @@ struct EngineConfig {
   // Contact-force scheme (contact_forces.hpp): automatic is default_force_scheme() (pair-once
   // on CPUs, gather on GPUs). Both schemes give the same trajectory.
   ForceScheme force_scheme = ForceScheme::automatic;
+  // The rebuild test measures displacements from the affine field that carries each system's
+  // rigid wall (DriftFrame, kernels/integrate.hpp); false: from rest, max|x - x0| <= skin / 2.
+  // Either way the list holds every touching pair and the trajectory is the same; the frame
+  // rebuilds a sheared cell less often.
+  bool sheared_frame = true;
 };
 
 struct ParticleSpec {
@@ -58,6 +63,10 @@ struct EngineState {
   std::vector<gid_t> spring_pairs;  // 2 per pair
   std::vector<double> springs;      // 3 per pair
   std::vector<SystemControl> controls;  // per system
+  // Per system, the rigid wall's displacement since the last rebuild (DriftFrame::shift, 3 per
+  // system, m); empty (a checkpoint of an older version) reads as zeros, which is safe too (the
+  // next step rebuilds if the spheres have moved half the skin since).
+  std::vector<double> frame_shift;
   std::size_t particles() const { return radius.size(); }
 };
 
@@ -178,6 +187,9 @@ class Engine {
   void sync_springs() const;
   IndexView index_of_gid_;
   ReductionPlan all_plan_, rigid_plan_, frozen_plan_, tether_plan_;
+  DriftFrameView frames_;  // per system; shift[frame_read_] is the wall's displacement so far
+  int frame_read_ = 0;
+  void reset_frames();     // at each rebuild: D = 0, H from the new rebuild positions
   long step_ = 0, rebuilds_ = 0;
 };
 

@@ -6,11 +6,33 @@
 
 namespace segforce {
 
+// The frame in which a system's displacements since the last neighbour rebuild are measured
+// (the engine's rebuild test; docs/physics.md, "Neighbour list"). A sheared cell carries its
+// spheres along with the rigid top wall, so that displacements from the rebuild positions grow
+// like the wall's, D, though neighbours move together. They are measured instead from the affine
+// field u(x0) = b (z0 - z_ref), b = D / H, H = z0 of the system's first rigid particle - z_ref
+// (z0: heights at the rebuild): the residual of particle i is rho_i = (x_i - x0_i) - u(x0_i).
+// A pair (i, j) not in the list was at least r_i + r_j + skin apart at the rebuild (every
+// periodic image too); since |z0_i - z0_j| is at most that distance D0, the two can touch only if
+// D0 (1 - |b|) < r_i + r_j + |rho_i| + |rho_j|. So the list holds every touching pair as long as,
+// in every system, 2 max|rho| + |b| (skin + r_1 + r_2) <= skin, r_1 and r_2 its two largest
+// radii. Without rigid particles (inv_height = 0) b = 0: the familiar max|x - x0| <= skin / 2.
+struct DriftFrame {
+  double shift[2][3] = {{0, 0, 0}, {0, 0, 0}};  // D, m: alternately read and written by kick_drift
+  double z_ref = 0;       // m: the bottom of the system's box
+  double inv_height = 0;  // 1/H, 1/m (set at each rebuild); 0: no frame, b = 0
+  double reach = 0;       // skin + r_1 + r_2, m
+  double guard = 0;       // m: |D| above this forces a rebuild (displacements stay below half a box)
+  gid_t rigid_gid = -1;   // the system's first rigid particle; -1: none (or frames switched off)
+};
+using DriftFrameView = Kokkos::View<DriftFrame*, MemSpace>;
+
 // v += dt/2 a, w += dt/2 alpha, x += dt v (then wrap into the periodic box). Returns the largest
-// squared displacement (minimum image) from x_build, the positions of the last neighbour rebuild:
-// the engine's rebuild test, in the same pass over the particles.
+// over the particles of 2 |rho_i| + |b| reach of their system (DriftFrame): the engine rebuilds
+// when it exceeds the skin. `parity` selects the frames' shift read (D before this step); the
+// first particle of each system writes D + dt v_rigid into the other one.
 double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control, double dt,
-                  const Vec3View& x_build);
+                  const Vec3View& x_build, const DriftFrameView& frames, int parity);
 
 // v += dt/2 a, w += dt/2 alpha with the new forces.
 void kick(const ParticleState& state, double dt);

@@ -15,8 +15,14 @@
 #                                  SEGFORCE_SAVE_BUILD (0), SEGFORCE_SKIP_BUILD (0),
 #                                  SEGFORCE_CAMPAIGN (0: 1 runs the Fig. 3a batch benchmark
 #                                  of bench/README.md, batched and one by one, after the build;
-#                                  SEGFORCE_CAMPAIGN_VARIANTS="_ _pairs _skin25" runs the batched
-#                                  bench with each variant file bench/campaign_fig3a<v>.toml)
+#                                  SEGFORCE_CAMPAIGN_VARIANTS="_ _pairs _skin25 _rest" runs the batched
+#                                  bench with each variant file bench/campaign_fig3a<v>.toml;
+#                                  SEGFORCE_CAMPAIGN_SINGLE (1: also one by one);
+#                                  SEGFORCE_CAMPAIGN_SHARDS="2 4": the batched bench again as K
+#                                  shards at once on device 0, K processes sharing the card;
+#                                  SEGFORCE_MPS=1: those again under an MPS daemon of this user,
+#                                  if the machine has nvidia-cuda-mps-control)
+#                                  SIZES "none": no packing benchmark.
 #
 # The GPU machine is expected to have nvcc at /usr/local/cuda, CMake, g++, HDF5 and Eigen
 # (see bench/README.md); everything else travels in .device/.
@@ -60,6 +66,7 @@ case "$cmd" in
     out=${1:?output folder}
     shift
     sizes=${*:-10000 100000 1000000}
+    [ "$sizes" != none ] || sizes=
     mkdir -p "$out"
     t0=$(date +%s)
     deadline=${SEGFORCE_DEADLINE:-570}
@@ -102,10 +109,35 @@ case "$cmd" in
         echo "campaign batched$v: rc $? at $(elapsed) s"
         grep -E 'phase|^campaign|batch [0-9]' "$out/campaign-batched$v.log" | head -20
       done
-      capped 150 "$exe" campaign bench/campaign_fig3a_single.toml --batch 1 --shard 1/55 -q \
-        >"$out/campaign-single.log" 2>&1
-      echo "campaign one by one: rc $? at $(elapsed) s"
-      grep -E 'phase|^campaign|batch [0-9]' "$out/campaign-single.log" | head -20
+      shards() {  # shards TAG: the batched bench as K shards at once, for each K
+        local k
+        for k in ${SEGFORCE_CAMPAIGN_SHARDS:-}; do
+          rm -rf out/bench
+          capped 300 bench/campaign_shards.sh "$exe" bench/campaign_fig3a.toml "$k" "$out/$1shards-$k" \
+            --batch 512 --batch-particles 40000000
+          echo "campaign as $k shards at once ($1): rc $? at $(elapsed) s"
+        done
+      }
+      shards plain-
+      if [ "${SEGFORCE_MPS:-0}" = 1 ] && command -v nvidia-cuda-mps-control >/dev/null; then
+        export CUDA_MPS_PIPE_DIRECTORY=$out/mps-pipe CUDA_MPS_LOG_DIRECTORY=$out/mps-log
+        mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
+        if nvidia-cuda-mps-control -d; then
+          shards mps-
+          echo quit | nvidia-cuda-mps-control || true
+        else
+          echo "MPS: the daemon did not start"
+        fi
+        unset CUDA_MPS_PIPE_DIRECTORY CUDA_MPS_LOG_DIRECTORY
+      elif [ "${SEGFORCE_MPS:-0}" = 1 ]; then
+        echo "MPS: no nvidia-cuda-mps-control on this machine"
+      fi
+      if [ "${SEGFORCE_CAMPAIGN_SINGLE:-1}" = 1 ]; then
+        capped 150 "$exe" campaign bench/campaign_fig3a_single.toml --batch 1 --shard 1/55 -q \
+          >"$out/campaign-single.log" 2>&1
+        echo "campaign one by one: rc $? at $(elapsed) s"
+        grep -E 'phase|^campaign|batch [0-9]' "$out/campaign-single.log" | head -20
+      fi
       tar -cf "$out/campaign-tables.tar" $(find out/bench -maxdepth 1 -name "*.h5") 2>/dev/null || true
     }
     [ "${SEGFORCE_TESTS_FIRST:-0}" != 1 ] || run_tests

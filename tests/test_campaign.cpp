@@ -304,8 +304,8 @@ TEST(CampaignShard, ShardsAreDisjointAndCoverTheCampaign) {
   EXPECT_NE(slurm.find("out/s.shard-4-of-4.h5"), std::string::npos) << slurm;  // the merge line
 }
 
-// Batches by lid speed: a batched engine rebuilds its neighbour list whenever any sphere of any
-// system has moved half the skin, so its fastest lid (u_w = gammadot H) sets that pace for all.
+// Batches by lid speed: a batched engine rebuilds its neighbour list for all systems whenever one
+// needs it, so its most strongly sheared member (lid speed u_w = gammadot H) sets that pace for all.
 // Members whose lid speeds differ by more than --batch-speed-ratio (default 1.5) are planned into
 // different batches. Reference: the ratios of the members' gammadot in one cell (same H and d).
 TEST(CampaignBatches, MembersWhoseLidSpeedsDifferGoToDifferentBatches) {

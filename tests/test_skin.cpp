@@ -11,6 +11,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <string>
 #include <vector>
 
@@ -25,11 +26,12 @@ struct SkinRun {
   long rebuilds = 0;                // in phase B
 };
 
-SkinRun run_with_skin(double skin, const std::string& scheme = "automatic") {
+SkinRun run_with_skin(double skin, const std::string& scheme = "automatic", bool frame = true) {
   CaseReader reader = CaseReader::from_string(
       "[run]\nsettle_time = 0.12\nshear_time = 0.05\nprogress = false\n"
       "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 4\n"
-      "[numerics]\nskin = " + std::to_string(skin) + "\nforce_scheme = \"" + scheme + "\"\n"
+      "[numerics]\nskin = " + std::to_string(skin) + "\nforce_scheme = \"" + scheme + "\"\n" +
+      "sheared_frame = " + (frame ? "true" : "false") + "\n"
       "[intruder]\nsize_ratio = 1.5\nsettle_in_time = 0.005\nmeasure_time = 0.02\nmin_time = 0\n"
       "target_rel_error = 0\n",
       "skin");
@@ -76,6 +78,24 @@ TEST(Skin, IntruderRunIsBitwiseTheSameForEverySkin) {
   EXPECT_EQ(pairs.bed, thin.bed);
   EXPECT_EQ(pairs.series.z, thin.series.z);
   EXPECT_EQ(pairs.result.force, thin.result.force);
+}
+
+// The rebuild test in the lid's affine frame (numerics.sheared_frame, docs/physics.md) changes
+// only when the rebuilds come: a whole intruder run gives the same bits with fewer rebuilds.
+TEST(Skin, ShearedFrameRebuildsLessWithTheSameTrajectory) {
+  const SkinRun frame = run_with_skin(0.1);
+  const SkinRun rest = run_with_skin(0.1, "automatic", false);
+  ASSERT_TRUE(frame.result.error.empty()) << frame.result.error;
+  ASSERT_TRUE(rest.result.error.empty()) << rest.result.error;
+  EXPECT_LT(frame.rebuilds, rest.rebuilds);
+  EXPECT_GT(frame.rebuilds, 0);
+  EXPECT_EQ(frame.bed, rest.bed);
+  EXPECT_EQ(frame.result.force, rest.result.force);
+  ASSERT_GT(frame.series.z.size(), 10u);
+  EXPECT_EQ(frame.series.z, rest.series.z);
+  EXPECT_EQ(frame.series.wall_height, rest.series.wall_height);
+  EXPECT_EQ(frame.series.contact_ratio, rest.series.contact_ratio);
+  std::printf("[sheared frame] phase B rebuilds: %ld in the lid's frame, %ld at rest\n", frame.rebuilds, rest.rebuilds);
 }
 
 }  // namespace

@@ -113,9 +113,10 @@ struct Plan {
 };
 
 // The lid speed u_w = gammadot H of a member, m/s. The neighbour list of a batched engine is rebuilt
-// whenever any sphere of any of its systems has moved half the skin, and the fastest lid sets that
-// pace for the whole batch; members whose lid speeds differ by more than the speed ratio therefore
-// go to different batches (bench/RESULTS.md, "Batches by lid speed").
+// for all its systems whenever one needs it, and the most strongly sheared one sets that pace for
+// the whole batch (the spheres' departures from the lid's affine field grow with gammadot);
+// members whose lid speeds differ by more than the speed ratio therefore go to different batches
+// (bench/RESULTS.md, "Batches by lid speed").
 double lid_speed(const ShearCase& c) { return c.gammadot * c.height_d * c.bed.d; }
 
 Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<IntruderCase>& cases, std::size_t max_members,

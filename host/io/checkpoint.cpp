@@ -92,6 +92,7 @@ void write_engine(H5Output& out, const EngineState& e) {
   for (std::size_t s = 0; s < e.controls.size(); ++s) control_to_row(e.controls[s], &controls[kControlValues * s]);
   out.dataset(g + "/controls", controls, kControlValues);
   out.attr(g + "/controls", "columns", kControlColumns);
+  if (!e.frame_shift.empty()) out.dataset(g + "/frame_shift", e.frame_shift, 3, "m");
 }
 
 EngineState read_engine(const H5Input& in) {
@@ -128,6 +129,13 @@ EngineState read_engine(const H5Input& in) {
     throw IoError(in.path() + ": " + g + "/controls must have " + std::to_string(kControlValues) + " columns");
   for (std::size_t s = 0; s < controls.size() / kControlValues; ++s)
     e.controls.push_back(control_of_row(&controls[kControlValues * s]));
+  // Checkpoints written before the sheared frame (2026-12-22) have none: a frame at rest, which
+  // is safe (the first step rebuilds, as the spheres have moved since).
+  if (in.exists(g + "/frame_shift")) {
+    e.frame_shift = vec3("frame_shift");
+    if (e.frame_shift.size() != 3 * e.controls.size())
+      throw IoError(in.path() + ": " + g + "/frame_shift must have a row per system (damaged checkpoint)");
+  }
   const std::size_t n = e.radius.size();
   const bool sizes_ok = e.x.size() == 3 * n && e.v.size() == 3 * n && e.w.size() == 3 * n && e.f.size() == 3 * n &&
                         e.t.size() == 3 * n && e.x_build.size() == 3 * n && e.mass.size() == n &&

@@ -292,7 +292,7 @@ struct Measurement {
 bool can_share_engine(const ShearCase& a, const ShearCase& b) {
   const auto steps = [](double t, double dt) { return std::lround(t / dt); };
   return a.dt == b.dt && a.skin_d * a.bed.d == b.skin_d * b.bed.d && a.force_scheme == b.force_scheme &&
-         same_material(a.material, b.material) &&
+         a.sheared_frame == b.sheared_frame && same_material(a.material, b.material) &&
          steps(a.settle_time, a.dt) == steps(b.settle_time, b.dt) &&
          steps(a.shear_time, a.dt) == steps(b.shear_time, b.dt) &&
          std::max(1L, steps(a.profile_interval, a.dt)) == std::max(1L, steps(b.profile_interval, b.dt));

@@ -29,6 +29,7 @@ EngineConfig engine_config(const ShearCase& c) {
   cfg.dt = c.dt;
   cfg.skin = c.skin_d * c.bed.d;
   cfg.force_scheme = c.force_scheme;
+  cfg.sheared_frame = c.sheared_frame;
   return cfg;
 }
 
@@ -70,6 +71,7 @@ ShearCase read_shear_case(CaseReader& r) {
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
   c.force_scheme =
       force_scheme_of(r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once"}));
+  c.sheared_frame = r.boolean("numerics", "sheared_frame", true);
   c.slab_d = r.number("numerics", "slab", 1.0, "d", Range::closed(0.05, 100));
   c.bulk_margin_d = r.number("numerics", "bulk_margin", 3.0, "d", Range::nonnegative());
   c.files = read_output_options(r);

@@ -39,6 +39,9 @@ struct ShearCase {
   // numerics.force_scheme: "automatic" (pair-once on CPUs, gather on GPUs), "gather" or "pair-once" (kernels/contact_forces.hpp:
   // the same trajectory, a different speed)
   ForceScheme force_scheme = ForceScheme::automatic;
+  // numerics.sheared_frame: the rebuild test measures displacements from the lid's affine field
+  // (EngineConfig::sheared_frame; the same trajectory, fewer rebuilds)
+  bool sheared_frame = true;
   double slab_d = 1.0;        // profile slab height, d
   double bulk_margin_d = 3.0; // bulk region: this far from either wall, d
   OutputOptions files;        // [output]: snapshots, checkpoints; restart and stop time from the CLI
