@@ -12,6 +12,7 @@
 #include "host/campaign/analysis.hpp"
 #include "host/campaign/campaign.hpp"
 #include "host/campaign/runner.hpp"
+#include "host/campaign/workers.hpp"
 #include "host/io/summary.hpp"
 #include "host/run/kokkos_init.hpp"
 
@@ -763,6 +764,10 @@ TEST(CampaignWorkers, RefusesBadGpusNamingTheAllowedRange) {
       {"--device-id 1 --gpus 2", "--gpus and --device-id exclude each other"},
       {"--gpus 2 --worker-retries -3", "--worker-retries -3: expected a whole number from 0 to 1000"},
       {"--worker-retries 2", "--worker-retries is an option of --gpus"},
+      {"--workers-per-gpu 2", "--workers-per-gpu is an option of --gpus"},
+      {"--gpus 2 --workers-per-gpu 0", "--workers-per-gpu 0: expected a whole number from 1 to 8"},
+      {"--gpus 2 --workers-per-gpu 9", "--workers-per-gpu 9: expected a whole number from 1 to 8"},
+      {"--gpus 40 --workers-per-gpu 2", "80 worker processes, more than the 64 allowed"},
   };
   for (const Bad& b : bad) {
     std::string args = b.args, out;
@@ -785,6 +790,47 @@ TEST(CampaignWorkers, RefusesBadGpusNamingTheAllowedRange) {
             std::string::npos) << out;
   ASSERT_EQ(shell(base + " --gpus all --dry-run", &out), 0) << out;
   EXPECT_NE(out.find("on 1 worker process"), std::string::npos) << out;  // all = 1 on the CPU
+  // K per device: N x K shards (on the CPU, K more workers sharing the cores)
+  ASSERT_EQ(shell(base + " --gpus 1 --workers-per-gpu 2 --dry-run", &out), 0) << out;
+  EXPECT_NE(out.find("on 2 worker processes"), std::string::npos) << out;
+  EXPECT_NE(out.find("--shard 2/2 -o " + (dir / "table.shard-2-of-2.h5").string()), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
+}
+
+// --workers-per-gpu K on a device build: worker k on device (k - 1) % N, so that consecutive
+// shards (round robin over the members) land on different devices. Reference: that rule, for
+// N = 2 devices and K = 2 (the workers' commands of a dry run; the pool itself, not the CLI,
+// which needs the devices to be visible).
+TEST(CampaignWorkers, SeveralPerDeviceGoRoundTheDevices) {
+  const fs::path dir = fresh_dir("per_device");
+  const Campaign c = write_and_read(dir, worker_campaign(dir));
+  segforce::WorkerPoolOptions o;
+  o.workers = 3;  // the campaign's three members: 2 devices x 2 would idle one
+  o.devices = 2;
+  o.device_ids = true;
+  o.exe = "segforce";
+  o.campaign_file = "campaign.toml";
+  o.table = (dir / "table.h5").string();
+  o.dry_run = true;
+  const fs::path log = dir / "dry.txt";
+  o.log = std::fopen(log.string().c_str(), "w");
+  ASSERT_NE(o.log, nullptr);
+  segforce::run_campaign_workers(c, o);
+  std::fclose(o.log);
+  const std::string out = read_text(log);
+  EXPECT_NE(out.find("on 2 devices, worker k on device (k - 1) % 2"), std::string::npos) << out;
+  EXPECT_NE(out.find("worker 1/3 (device 0)"), std::string::npos) << out;
+  EXPECT_NE(out.find("worker 2/3 (device 1)"), std::string::npos) << out;
+  EXPECT_NE(out.find("worker 3/3 (device 0)"), std::string::npos) << out;
+  EXPECT_NE(out.find("segforce --device-id 0 campaign campaign.toml --shard 3/3"), std::string::npos) << out;
+  // one device per worker when there are as many (the --gpus N default)
+  o.devices = 3;
+  o.log = std::fopen(log.string().c_str(), "w");
+  segforce::run_campaign_workers(c, o);
+  std::fclose(o.log);
+  const std::string one_each = read_text(log);
+  EXPECT_NE(one_each.find("(one device each)"), std::string::npos) << one_each;
+  EXPECT_NE(one_each.find("worker 3/3 (device 2)"), std::string::npos) << one_each;
   EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
 }
 

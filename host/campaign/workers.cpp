@@ -154,15 +154,21 @@ WorkerPoolRun run_campaign_workers(const Campaign& c, const WorkerPoolOptions& o
   WorkerPoolRun run;
   run.table_path = o.table;
   std::vector<Worker> workers(static_cast<std::size_t>(o.workers));
+  const int devices = o.devices > 0 ? std::min(o.devices, o.workers) : o.workers;
+  const std::string placement =
+      !o.device_ids ? "sharing the host's cores"
+                    : (devices == o.workers ? "one device each"
+                                            : "on " + std::to_string(devices) + " device" + (devices == 1 ? "" : "s") +
+                                                  ", worker k on device (k - 1) % " + std::to_string(devices));
   for (int k = 1; k <= o.workers; ++k) {
     Worker& w = workers[k - 1];
     w.out.shard = Shard{k, o.workers};
-    w.out.device = o.device_ids ? k - 1 : -1;
+    w.out.device = o.device_ids ? (k - 1) % devices : -1;
     w.out.table = shard_table_path(o.table, w.out.shard);
     w.out.log = worker_log_path(o.table, w.out.shard);
     for (const CampaignMember& m : c.members) w.members += w.out.shard.holds(m.index) ? 1 : 0;
     w.args = {o.exe};
-    if (o.device_ids) w.args.insert(w.args.end(), {"--device-id", std::to_string(k - 1)});
+    if (o.device_ids) w.args.insert(w.args.end(), {"--device-id", std::to_string(w.out.device)});
     if (o.threads_per_worker > 0) w.args.insert(w.args.end(), {"--threads", std::to_string(o.threads_per_worker)});
     const std::string shard = std::to_string(k) + "/" + std::to_string(o.workers);
     w.args.insert(w.args.end(), {"campaign", o.campaign_file, "--shard", shard, "-o", w.out.table, "-q"});
@@ -170,7 +176,7 @@ WorkerPoolRun run_campaign_workers(const Campaign& c, const WorkerPoolOptions& o
   }
   std::fprintf(o.log, "campaign %s: %zu members on %d worker process%s (%s), %s, up to %d restart%s each\n",
                c.name.c_str(), c.members.size(), o.workers, o.workers == 1 ? "" : "es",
-               o.device_ids ? "one device each" : "sharing the host's cores",
+               placement.c_str(),
                o.threads_per_worker > 0 ? (std::to_string(o.threads_per_worker) + " threads each").c_str()
                                         : "default threads",
                o.retries, o.retries == 1 ? "" : "s");

@@ -1,10 +1,10 @@
 #pragma once
-// `segforce campaign FILE --gpus all|N`: one worker process per device of one host
-// (docs/campaigns.md, "Several GPUs of one host").
+// `segforce campaign FILE --gpus all|N [--workers-per-gpu K]`: worker processes on the devices of
+// one host, one per device or K (docs/campaigns.md, "Several GPUs of one host").
 //
-// Worker k (1..N) is this executable run again as
-//   segforce [--device-id k-1] [--threads T] campaign FILE --shard k/N -o TABLE.shard-k-of-N.h5 -q ...
-// with its stdout and stderr appended to TABLE.shard-k-of-N.log. Shards are disjoint and cover
+// Worker k (1..W) is this executable run again as
+//   segforce [--device-id (k-1) % devices] [--threads T] campaign FILE --shard k/W -o TABLE.shard-k-of-W.h5 -q ...
+// with its stdout and stderr appended to TABLE.shard-k-of-W.log. Shards are disjoint and cover
 // the campaign, so no member runs twice. A worker that dies (a signal, or an exit status other
 // than 0 and 4, "members failed") is started again on its shard, up to a retry limit; like any
 // campaign run it resumes from the member files: finished members are read, the cut-off one is
@@ -33,7 +33,8 @@
 namespace segforce {
 
 struct WorkerPoolOptions {
-  int workers = 1;               // processes, one per device
+  int workers = 1;               // processes
+  int devices = 0;               // worker k runs on device (k - 1) % devices; 0: as many as workers
   int threads_per_worker = 0;    // each worker's --threads; 0: not passed (the backend's default)
   bool device_ids = true;        // pass --device-id k-1 to worker k
   int retries = 3;               // restarts of each worker after it dies

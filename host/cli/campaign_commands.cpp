@@ -50,6 +50,14 @@ std::string figure_command(const std::string& table, const std::vector<std::stri
 // Worker processes of one host backend: they share its cores, so more than a few are pointless;
 // the bound only catches typos.
 constexpr int kMaxHostWorkers = 64;
+constexpr int kMaxWorkersPerDevice = 8;
+
+// An MPS control daemon's pipe folder: CUDA_MPS_PIPE_DIRECTORY, or the default /tmp/nvidia-mps.
+bool mps_daemon_visible() {
+  const char* dir = std::getenv("CUDA_MPS_PIPE_DIRECTORY");
+  std::error_code ec;
+  return (dir && *dir && std::filesystem::is_directory(dir, ec)) || std::filesystem::is_directory("/tmp/nvidia-mps", ec);
+}
 
 // A command-line value that is not allowed (exit status 2, like a bad case file).
 struct UsageError : std::invalid_argument {
@@ -109,6 +117,9 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
                                     "then merge; all: every visible device (1 on a CPU backend)");
   campaign_->add_option("--worker-retries", worker_retries_,
                         "with --gpus: restarts of a worker that dies before its shard is given up (default 3)");
+  campaign_->add_option("--workers-per-gpu", workers_per_device_,
+                        "with --gpus: worker processes sharing each device (1-8, default 1); more than 1 pays "
+                        "only under an NVIDIA MPS daemon (docs/campaigns.md)");
   campaign_->add_option("--batch", batch_, "at most this many members per batched engine (1: one by one)");
   campaign_->add_option("--batch-particles", batch_particles_, "at most this many spheres per batched engine");
   campaign_->add_option("--batch-speed-ratio", batch_speed_ratio_,
@@ -241,9 +252,12 @@ int CampaignCommands::run_analysis() const {
 int CampaignCommands::run_workers(int threads, int device_id) const {
   if (!campaign_->parsed()) return -1;
   if (gpus_opt_->count() == 0) {
-    if (campaign_->count("--worker-retries") == 0) return -1;
-    std::fprintf(stderr, "segforce: --worker-retries is an option of --gpus (restarts of its worker processes)\n");
-    return 2;
+    for (const char* own : {"--worker-retries", "--workers-per-gpu"})
+      if (campaign_->count(own) > 0) {
+        std::fprintf(stderr, "segforce: %s is an option of --gpus (its worker processes)\n", own);
+        return 2;
+      }
+    return -1;
   }
   try {
     if (shard_opt_->count() > 0)
@@ -253,15 +267,30 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
       if (campaign_->count(other) > 0)
         throw UsageError(std::string("--gpus and ") + other + " exclude each other: " + other + " runs nothing");
     if (device_id >= 0)
-      throw UsageError("--gpus and --device-id exclude each other: with --gpus N, worker k runs on device k - 1");
+      throw UsageError("--gpus and --device-id exclude each other: with --gpus N, worker k runs on device (k - 1) % N");
     if (worker_retries_ < 0 || worker_retries_ > 1000)
       throw UsageError("--worker-retries " + std::to_string(worker_retries_) + ": expected a whole number from 0 to 1000");
+    if (workers_per_device_ < 1 || workers_per_device_ > kMaxWorkersPerDevice)
+      throw UsageError("--workers-per-gpu " + std::to_string(workers_per_device_) + ": expected a whole number from 1 to " +
+                       std::to_string(kMaxWorkersPerDevice) + " (worker processes sharing each device)");
     const int requested = parse_gpus(gpus_);
+    const int wanted = requested * workers_per_device_;
+    if (host_backend() && wanted > kMaxHostWorkers)
+      throw UsageError("--gpus " + gpus_ + " --workers-per-gpu " + std::to_string(workers_per_device_) + ": " +
+                       std::to_string(wanted) + " worker processes, more than the " + std::to_string(kMaxHostWorkers) +
+                       " allowed on this CPU backend");
     const Campaign c = read_campaign(file_);
     WorkerPoolOptions o;
     // More workers than members would only idle.
-    o.workers = std::min(requested, static_cast<int>(c.members.size()));
+    o.workers = std::min(wanted, static_cast<int>(c.members.size()));
+    o.devices = requested;
     o.device_ids = !host_backend();
+    if (o.device_ids && workers_per_device_ > 1 && !mps_daemon_visible())
+      std::printf("warning: --workers-per-gpu %d without an MPS daemon (no CUDA_MPS_PIPE_DIRECTORY, no "
+                  "/tmp/nvidia-mps): on NVIDIA devices the workers then take turns on each device, which was "
+                  "slower than one worker per device (bench/RESULTS.md); start one with "
+                  "nvidia-cuda-mps-control -d (docs/campaigns.md)\n",
+                  workers_per_device_);
     o.threads_per_worker = std::max(1, total_threads(threads) / o.workers);
     o.retries = worker_retries_;
     o.exe = self_exe();
@@ -273,7 +302,7 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
       o.extra_args.insert(o.extra_args.end(), {"--batch-speed-ratio", shortest_exact(batch_speed_ratio_)});
     o.table = campaign_table_path(c, Shard{}, output_);
     o.dry_run = dry_run_;
-    if (o.workers < requested)
+    if (o.workers < wanted)
       std::printf("--gpus %s: %d workers, one per member (the campaign has %zu)\n", gpus_.c_str(), o.workers,
                   c.members.size());
     const WorkerPoolRun r = run_campaign_workers(c, o);
@@ -284,7 +313,9 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
                 t.count(kMemberPending), t.rows.size(), r.wall_s);
     for (const auto& n : r.conflicts)
       std::printf("  warning: %s finished in two tables with different results\n", n.c_str());
-    std::string again = "segforce campaign " + file_ + " --gpus " + gpus_ + (output_.empty() ? "" : " -o " + output_);
+    std::string again = "segforce campaign " + file_ + " --gpus " + gpus_ +
+                        (workers_per_device_ > 1 ? " --workers-per-gpu " + std::to_string(workers_per_device_) : "") +
+                        (output_.empty() ? "" : " -o " + output_);
     for (const std::string& a : o.extra_args) again += " " + a;  // the batch options, as the workers got them
     if (r.stop_signal != 0) {
       std::fprintf(stderr, "segforce: campaign stopped by signal %d; finished members are kept; resume with: %s\n",

@@ -32,6 +32,7 @@ class CampaignCommands {
   CLI::Option *shard_opt_ = nullptr, *gpus_opt_ = nullptr;
   std::string file_, shard_ = "1/1", gpus_, output_, fit_output_, fit_file_;
   int worker_retries_ = 3;
+  int workers_per_device_ = 1;
   std::vector<std::string> merge_, tables_, fix_;
   std::size_t batch_ = 0;
   long batch_particles_ = 0;
