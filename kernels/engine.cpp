@@ -23,7 +23,8 @@ void map_gids(const GidView& gid, const IndexView& map, index_t n) {
       KOKKOS_LAMBDA(index_t i) { map(gid(i)) = i; });
 }
 
-// At a rebuild: D = 0, and H from the system's first rigid particle at its new rebuild position.
+// At a rebuild: D = 0, and H from the system's first rigid particle at its new rebuild position
+// (no frame, b = 0, when H is below 2 reach).
 // (A free function: CUDA's extended lambdas may not sit in a private member.)
 void reset_drift_frames(const DriftFrameView& frames, const IndexView& map, const Vec3View& x0, index_t nsystems) {
   Kokkos::parallel_for(
@@ -31,8 +32,9 @@ void reset_drift_frames(const DriftFrameView& frames, const IndexView& map, cons
         DriftFrame& f = frames(s);
         for (int k = 0; k < 2; ++k)
           for (int a = 0; a < 3; ++a) f.shift[k][a] = 0.0;
+        // A wall closer to z_ref than 2 reach would make |b| reach outgrow the rest frame's test.
         const double h = f.rigid_gid >= 0 ? x0(map(f.rigid_gid), 2) - f.z_ref : 0.0;
-        f.inv_height = h > 0 ? 1.0 / h : 0.0;
+        f.inv_height = h > 2.0 * f.reach ? 1.0 / h : 0.0;
       });
 }
 

@@ -64,8 +64,8 @@ struct EngineState {
   std::vector<double> springs;      // 3 per pair
   std::vector<SystemControl> controls;  // per system
   // Per system, the rigid wall's displacement since the last rebuild (DriftFrame::shift, 3 per
-  // system, m); empty (a checkpoint of an older version) reads as zeros, which is safe too (the
-  // next step rebuilds if the spheres have moved half the skin since).
+  // system, m); empty (a checkpoint of an older version) reads as zeros, which is safe too (any
+  // frame is; the next step rebuilds if the spheres have moved half the skin since).
   std::vector<double> frame_shift;
   std::size_t particles() const { return radius.size(); }
 };

@@ -17,12 +17,16 @@ namespace segforce {
 // D0 (1 - |b|) < r_i + r_j + |rho_i| + |rho_j|. So the list holds every touching pair as long as,
 // in every system, 2 max|rho| + |b| (skin + r_1 + r_2) <= skin, r_1 and r_2 its two largest
 // radii. Without rigid particles (inv_height = 0) b = 0: the familiar max|x - x0| <= skin / 2.
+// The bound holds for any b, so the frame is only a choice of b: none (b = 0) when H is below
+// 2 (skin + r_1 + r_2), where |b| reach would grow faster than the lid's own displacement does in
+// the rest frame's test. |D| is also kept below a quarter of the shorter periodic length (a
+// margin: the bound itself holds for any periodic image of the displacements).
 struct DriftFrame {
   double shift[2][3] = {{0, 0, 0}, {0, 0, 0}};  // D, m: alternately read and written by kick_drift
   double z_ref = 0;       // m: the bottom of the system's box
-  double inv_height = 0;  // 1/H, 1/m (set at each rebuild); 0: no frame, b = 0
+  double inv_height = 0;  // 1/H, 1/m (set at each rebuild); 0: no frame, b = 0 (no wall, or H < 2 reach)
   double reach = 0;       // skin + r_1 + r_2, m
-  double guard = 0;       // m: |D| above this forces a rebuild (displacements stay below half a box)
+  double guard = 0;       // m: |D| above this forces a rebuild (a quarter of the shorter periodic length)
   gid_t rigid_gid = -1;   // the system's first rigid particle; -1: none (or frames switched off)
 };
 using DriftFrameView = Kokkos::View<DriftFrame*, MemSpace>;

@@ -806,31 +806,33 @@ TEST(CampaignWorkers, SeveralPerDeviceGoRoundTheDevices) {
   const Campaign c = write_and_read(dir, worker_campaign(dir));
   segforce::WorkerPoolOptions o;
   o.workers = 3;  // the campaign's three members: 2 devices x 2 would idle one
-  o.devices = 2;
   o.device_ids = true;
   o.exe = "segforce";
   o.campaign_file = "campaign.toml";
   o.table = (dir / "table.h5").string();
   o.dry_run = true;
   const fs::path log = dir / "dry.txt";
-  o.log = std::fopen(log.string().c_str(), "w");
-  ASSERT_NE(o.log, nullptr);
-  segforce::run_campaign_workers(c, o);
-  std::fclose(o.log);
-  const std::string out = read_text(log);
+  const auto dry_run_on = [&](int devices) {  // the pool's dry-run log
+    o.devices = devices;
+    o.log = std::fopen(log.string().c_str(), "w");
+    EXPECT_NE(o.log, nullptr);
+    segforce::run_campaign_workers(c, o);
+    std::fclose(o.log);
+    return read_text(log);
+  };
+  const std::string out = dry_run_on(2);
   EXPECT_NE(out.find("on 2 devices, worker k on device (k - 1) % 2"), std::string::npos) << out;
   EXPECT_NE(out.find("worker 1/3 (device 0)"), std::string::npos) << out;
   EXPECT_NE(out.find("worker 2/3 (device 1)"), std::string::npos) << out;
   EXPECT_NE(out.find("worker 3/3 (device 0)"), std::string::npos) << out;
   EXPECT_NE(out.find("segforce --device-id 0 campaign campaign.toml --shard 3/3"), std::string::npos) << out;
   // one device per worker when there are as many (the --gpus N default)
-  o.devices = 3;
-  o.log = std::fopen(log.string().c_str(), "w");
-  segforce::run_campaign_workers(c, o);
-  std::fclose(o.log);
-  const std::string one_each = read_text(log);
+  const std::string one_each = dry_run_on(3);
   EXPECT_NE(one_each.find("(one device each)"), std::string::npos) << one_each;
   EXPECT_NE(one_each.find("worker 3/3 (device 2)"), std::string::npos) << one_each;
+  const std::string one_device = dry_run_on(1);  // --gpus 1 --workers-per-gpu 3
+  EXPECT_NE(one_device.find("(all on device 0)"), std::string::npos) << one_device;
+  EXPECT_NE(one_device.find("worker 3/3 (device 0)"), std::string::npos) << one_device;
   EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
 }
 

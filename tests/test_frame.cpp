@@ -14,6 +14,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <vector>
 
 namespace segforce {
 namespace {
@@ -21,32 +22,38 @@ namespace {
 constexpr double d = 0.005, r = 0.0025, dt = 1e-5, U = 0.9, H = 10 * d, skin = 0.1 * d;
 
 // Layers at z = 1, 4, 7 d and the lid at 10 d, spheres 2.5 d apart in x and y: nothing touches.
-SystemSpec sheared_layers(double width_d, double w_extra) {
+// With `floor`, the box starts at z = -d, a frozen layer sits at z = 0 and the mobile layers at
+// 2, 5, 8 d (H = 11 d from the box bottom). `lid_u`: the lid's speed (the layers follow it).
+SystemSpec sheared_layers(double width_d, double w_extra, bool floor = false, double lid_u = U) {
   SystemSpec s;
   s.len[0] = 20 * d;
   s.len[1] = width_d * d;
   s.len[2] = 12 * d;
-  s.control.rigid_velocity[0] = U;
+  s.lo[2] = floor ? -d : 0.0;
+  s.control.rigid_velocity[0] = lid_u;
+  const double h = H - s.lo[2];
   const int ny = std::max(1, static_cast<int>(width_d / 2.5));
-  for (double z : {1 * d, 4 * d, 7 * d, H}) {
+  const std::vector<double> zs = floor ? std::vector<double>{0, 2 * d, 5 * d, 8 * d, H}
+                                       : std::vector<double>{1 * d, 4 * d, 7 * d, H};
+  for (double z : zs) {
     for (int i = 0; i < 8; ++i)
       for (int j = 0; j < ny; ++j) {
-        const bool lid = z == H;
-        const double u = lid ? 0.0 : U * z / H;
+        const Mobility m = z == H ? RIGID : (floor && z == 0 ? FROZEN : MOBILE);
+        const double u = m == MOBILE ? lid_u * (z - s.lo[2]) / h : 0.0;
         s.particles.push_back(test::sphere(Vec3((i + 0.5) * 2.5 * d, (j + 0.5) * s.len[1] / ny, z), Vec3(u, 0, 0), r,
-                                           2500, lid ? RIGID : MOBILE));
+                                           2500, m));
       }
   }
-  s.particles[9].v.x += w_extra;  // one sphere of the first layer across its layer
+  s.particles[(floor ? 8 * ny : 0) + 9].v.x += w_extra;  // one sphere of the first mobile layer across it
   return s;
 }
 
-long rebuilds_in(long steps, const SystemSpec& spec, bool frame, EngineState* end = nullptr) {
+long rebuilds_in(long steps, const std::vector<SystemSpec>& specs, bool frame, EngineState* end = nullptr) {
   EngineConfig c;
   c.dt = dt;
   c.skin = skin;
   c.sheared_frame = frame;
-  Engine e(c, MaterialTable({Material{}}), {spec});
+  Engine e(c, MaterialTable({Material{}}), specs);
   const long first = e.rebuild_count();
   e.run(steps);
   if (end) *end = e.save();
@@ -64,8 +71,8 @@ TEST(NeighborFrame, AffineShearRebuildsOnlyWhenTheLidsStrainUsesTheSkin) {
   ASSERT_EQ(p_frame, 506);
   ASSERT_EQ(p_rest, 28);
   EngineState a, b;
-  EXPECT_EQ(rebuilds_in(N, sheared_layers(6, 0), true, &a), N / p_frame);
-  EXPECT_EQ(rebuilds_in(N, sheared_layers(6, 0), false, &b), N / p_rest);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, 0)}, true, &a), N / p_frame);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, 0)}, false, &b), N / p_rest);
   // Positions and velocities do not depend on when the rebuilds came.
   EXPECT_EQ(test::first_difference(a.x, b.x), -1);
   EXPECT_EQ(test::first_difference(a.v, b.v), -1);
@@ -76,9 +83,50 @@ TEST(NeighborFrame, ASphereMovingAcrossItsLayerRebuildsSooner) {
   const double w = 0.2;
   const long p = period(2 * dt * w + dt * U / H * (skin + 2 * r), skin);  // 101
   ASSERT_EQ(p, 101);
-  EXPECT_EQ(rebuilds_in(N, sheared_layers(6, w), true), N / p);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, w)}, true), N / p);
   // Against the lid's direction: the same |rho|.
-  EXPECT_EQ(rebuilds_in(N, sheared_layers(6, -w), true), N / p);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, -w)}, true), N / p);
+}
+
+TEST(NeighborFrame, AFrozenFloorAtRestCountsItsDepartureFromTheField) {
+  // The field u(z0) = b (z0 - z_ref), z_ref the box bottom at -d: the floor at z = 0 stays at rest,
+  // 1 d above z_ref, so |rho| = |b| d for its spheres: 2 |b| d + |b| reach passes the skin first.
+  const long N = 2000;
+  const double h = H + d;
+  const long p = period(dt * U / h * (2 * d + skin + 2 * r), skin);  // 198
+  ASSERT_EQ(p, 198);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, 0, true)}, true), N / p);
+}
+
+TEST(NeighborFrame, ABatchRebuildsAtTheFirstSystemsNeed) {
+  // Two systems in one engine, the second's lid twice as fast: each has its own frame (written by
+  // its own first particle), and the batch rebuilds at the shorter period.
+  const long N = 2000;
+  const long p1 = period(dt * U / H * (skin + 2 * r), skin), p2 = period(dt * 2 * U / H * (skin + 2 * r), skin);
+  ASSERT_EQ(p1, 506);
+  ASSERT_EQ(p2, 253);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, 0), sheared_layers(6, 0, false, 2 * U)}, true), N / p2);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, 0, false, 2 * U), sheared_layers(6, 0)}, true), N / p2);
+}
+
+TEST(NeighborFrame, AWallTooCloseToTheBottomGetsNoFrame) {
+  // A lid 1.5 d above the box bottom, below 2 (skin + r_1 + r_2) = 2.2 d, with spheres above it
+  // moving at its speed: a frame would rebuild every ~14 steps; without one (b = 0) the rebuilds
+  // come as in the rest frame, every 28.
+  SystemSpec s;
+  s.len[0] = 20 * d;
+  s.len[1] = 6 * d;
+  s.len[2] = 12 * d;
+  s.control.rigid_velocity[0] = U;
+  for (double z : {1.5 * d, 4 * d, 7 * d})
+    for (int i = 0; i < 8; ++i)
+      for (int j = 0; j < 2; ++j)
+        s.particles.push_back(test::sphere(Vec3((i + 0.5) * 2.5 * d, (j + 0.5) * 3 * d, z), Vec3(z < 2 * d ? 0 : U, 0, 0),
+                                           r, 2500, z < 2 * d ? RIGID : MOBILE));
+  const long N = 2000;
+  const long rest = rebuilds_in(N, {s}, false);
+  EXPECT_EQ(rest, N / period(2 * dt * U, skin));
+  EXPECT_EQ(rebuilds_in(N, {s}, true), rest);
 }
 
 TEST(NeighborFrame, TheWallsDisplacementStaysBelowAQuarterOfTheBox) {
@@ -87,7 +135,7 @@ TEST(NeighborFrame, TheWallsDisplacementStaysBelowAQuarterOfTheBox) {
   const long p_guard = period(dt * U, 0.25 * width);  // 473
   ASSERT_EQ(p_guard, 473);
   ASSERT_LT(p_guard, period(dt * U / H * (skin + 2 * r), skin));
-  EXPECT_EQ(rebuilds_in(N, sheared_layers(3.4, 0), true), N / p_guard);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(3.4, 0)}, true), N / p_guard);
 }
 
 TEST(NeighborFrame, ACheckpointKeepsTheWallsDisplacementSinceTheRebuild) {
@@ -107,8 +155,10 @@ TEST(NeighborFrame, ACheckpointKeepsTheWallsDisplacementSinceTheRebuild) {
   b.run(400);
   EXPECT_TRUE(test::same_bits(a.save(), b.save()));
   EXPECT_EQ(a.save().rebuilds, saved.rebuilds + 1);  // at step 1012
-  // Without the shift (an older checkpoint) the frame starts at rest: the spheres have moved up to
-  // 194 dt U since the rebuild, more than half the skin, so the next step rebuilds (safe, early).
+  // Without the shift (as a checkpoint of an older version has none) the frame starts at rest: the
+  // spheres have moved up to 194 dt U since the rebuild, more than half the skin, so the next step
+  // rebuilds (safe, early). (An older version's own checkpoints were written under the rest
+  // frame's test: their spheres have moved less than half the skin.)
   EngineState old = saved;
   old.frame_shift.clear();
   Engine o(c, MaterialTable({Material{}}), {spec});

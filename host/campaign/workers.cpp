@@ -158,8 +158,9 @@ WorkerPoolRun run_campaign_workers(const Campaign& c, const WorkerPoolOptions& o
   const std::string placement =
       !o.device_ids ? "sharing the host's cores"
                     : (devices == o.workers ? "one device each"
-                                            : "on " + std::to_string(devices) + " device" + (devices == 1 ? "" : "s") +
-                                                  ", worker k on device (k - 1) % " + std::to_string(devices));
+                       : devices == 1           ? "all on device 0"
+                                                : "on " + std::to_string(devices) + " devices, worker k on device (k - 1) % " +
+                                                      std::to_string(devices));
   for (int k = 1; k <= o.workers; ++k) {
     Worker& w = workers[k - 1];
     w.out.shard = Shard{k, o.workers};

@@ -36,7 +36,7 @@ struct WorkerPoolOptions {
   int workers = 1;               // processes
   int devices = 0;               // worker k runs on device (k - 1) % devices; 0: as many as workers
   int threads_per_worker = 0;    // each worker's --threads; 0: not passed (the backend's default)
-  bool device_ids = true;        // pass --device-id k-1 to worker k
+  bool device_ids = true;        // pass --device-id (k-1) % devices to worker k
   int retries = 3;               // restarts of each worker after it dies
   std::string exe;               // the executable the workers run (this one: /proc/self/exe)
   std::string campaign_file;     // FILE as given on the command line

@@ -52,11 +52,13 @@ std::string figure_command(const std::string& table, const std::vector<std::stri
 constexpr int kMaxHostWorkers = 64;
 constexpr int kMaxWorkersPerDevice = 8;
 
-// An MPS control daemon's pipe folder: CUDA_MPS_PIPE_DIRECTORY, or the default /tmp/nvidia-mps.
+// An MPS control daemon's pipe in the folder its clients use: CUDA_MPS_PIPE_DIRECTORY when set,
+// else the default /tmp/nvidia-mps (a folder left by a daemon that quit holds no `control` pipe).
 bool mps_daemon_visible() {
   const char* dir = std::getenv("CUDA_MPS_PIPE_DIRECTORY");
+  const std::filesystem::path pipes = dir && *dir ? dir : "/tmp/nvidia-mps";
   std::error_code ec;
-  return (dir && *dir && std::filesystem::is_directory(dir, ec)) || std::filesystem::is_directory("/tmp/nvidia-mps", ec);
+  return std::filesystem::is_fifo(pipes / "control", ec);
 }
 
 // A command-line value that is not allowed (exit status 2, like a bad case file).
@@ -113,8 +115,9 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
   shard_opt_ = campaign_->add_option("--shard", shard_,
                                      "run the K-th of N disjoint parts (round robin over the members), e.g. 2/8");
   gpus_opt_ = campaign_->add_option("--gpus", gpus_,
-                                    "run on N devices of this host, one worker process each (shards 1/N..N/N), "
-                                    "then merge; all: every visible device (1 on a CPU backend)");
+                                    "run on N devices of this host, one worker process each (shards 1/N..N/N; K "
+                                    "each with --workers-per-gpu K), then merge; all: every visible device (1 on a "
+                                    "CPU backend)");
   campaign_->add_option("--worker-retries", worker_retries_,
                         "with --gpus: restarts of a worker that dies before its shard is given up (default 3)");
   campaign_->add_option("--workers-per-gpu", workers_per_device_,
@@ -261,8 +264,8 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
   }
   try {
     if (shard_opt_->count() > 0)
-      throw UsageError("--gpus and --shard exclude each other: --gpus N runs the shards 1/N to N/N itself, one "
-                       "per worker (for shards on several hosts use --shard K/N alone, or --slurm N)");
+      throw UsageError("--gpus and --shard exclude each other: --gpus N runs the shards itself, one per worker "
+                       "(for shards on several hosts use --shard K/N alone, or --slurm N)");
     for (const char* other : {"--merge", "--collect", "--slurm"})
       if (campaign_->count(other) > 0)
         throw UsageError(std::string("--gpus and ") + other + " exclude each other: " + other + " runs nothing");
@@ -285,12 +288,15 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
     o.workers = std::min(wanted, static_cast<int>(c.members.size()));
     o.devices = requested;
     o.device_ids = !host_backend();
-    if (o.device_ids && workers_per_device_ > 1 && !mps_daemon_visible())
-      std::printf("warning: --workers-per-gpu %d without an MPS daemon (no CUDA_MPS_PIPE_DIRECTORY, no "
-                  "/tmp/nvidia-mps): on NVIDIA devices the workers then take turns on each device, which was "
-                  "slower than one worker per device (bench/RESULTS.md); start one with "
-                  "nvidia-cuda-mps-control -d (docs/campaigns.md)\n",
-                  workers_per_device_);
+#if defined(KOKKOS_ENABLE_CUDA)
+    if (workers_per_device_ > 1 && !mps_daemon_visible())
+      std::fprintf(stderr,
+                   "segforce: warning: --workers-per-gpu %d without an MPS daemon (no control pipe in "
+                   "CUDA_MPS_PIPE_DIRECTORY, or /tmp/nvidia-mps when that is unset): the workers then take turns "
+                   "on each device, which was slower than one worker per device (bench/RESULTS.md); start one "
+                   "with nvidia-cuda-mps-control -d (docs/campaigns.md)\n",
+                   workers_per_device_);
+#endif
     o.threads_per_worker = std::max(1, total_threads(threads) / o.workers);
     o.retries = worker_retries_;
     o.exe = self_exe();

@@ -129,8 +129,9 @@ EngineState read_engine(const H5Input& in) {
     throw IoError(in.path() + ": " + g + "/controls must have " + std::to_string(kControlValues) + " columns");
   for (std::size_t s = 0; s < controls.size() / kControlValues; ++s)
     e.controls.push_back(control_of_row(&controls[kControlValues * s]));
-  // Checkpoints written before the sheared frame (2026-12-22) have none: a frame at rest, which
-  // is safe (the first step rebuilds, as the spheres have moved since).
+  // Checkpoints written before the sheared frame (2026-12-22) have none: zero, which is safe (any
+  // b is). Written under the rest frame's test, their displacements are below half the skin, so
+  // the run goes on as in the rest frame until its next rebuild.
   if (in.exists(g + "/frame_shift")) {
     e.frame_shift = vec3("frame_shift");
     if (e.frame_shift.size() != 3 * e.controls.size())
