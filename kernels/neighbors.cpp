@@ -141,6 +141,7 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
       });
   index_t nlarge = 0;
   Kokkos::deep_copy(nlarge, Kokkos::subview(large_prefix, n));
+  bins.nlarge = nlarge;
   if (static_cast<index_t>(bins.large_idx.extent(0)) < nlarge)
     bins.large_idx = IndexView("segforce::CellBins::large_idx", nlarge);
   auto large_idx = bins.large_idx;
@@ -153,7 +154,56 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
 
 namespace {
 
-// Calls visit(j) for every candidate partner j != i of particle i (unordered), exactly once.
+// The cells a particle's candidates lie in: the box [lo, hi] of cells around its own (wrapped in
+// x and y, clamped in z), one cell deep for a bed particle and as deep as r_i + r_bin + skin for
+// a large one; `cover` marks a periodic axis whose box spans every cell once.
+struct CellBox {
+  int lo[3], hi[3];
+  bool cover[2];
+  KOKKOS_INLINE_FUNCTION int count() const { return (hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1) * (hi[2] - lo[2] + 1); }
+  // Global cell of the box's t-th cell (x fastest), 0 <= t < count().
+  KOKKOS_INLINE_FUNCTION index_t cell(const SystemGeometry& g, int t) const {
+    const int nx = hi[0] - lo[0] + 1, ny = hi[1] - lo[1] + 1;
+    const int xx = lo[0] + t % nx, yy = lo[1] + (t / nx) % ny, cz = lo[2] + t / (nx * ny);
+    const int cx = cover[0] ? xx : (xx + g.ncell[0]) % g.ncell[0];
+    const int cy = cover[1] ? yy : (yy + g.ncell[1]) % g.ncell[1];
+    return cell_index(g, cx, cy, cz);
+  }
+};
+
+KOKKOS_INLINE_FUNCTION CellBox cell_box(const SystemGeometry& g, const Vec3& xi, double ri, double skin) {
+  int c[3];
+  cell_coords(g, xi, c);
+  // Reach in cells: one for bed particles; enough to cover r_i + r_bin + skin for a large one.
+  int reach[3] = {1, 1, 1};
+  if (ri > g.r_large) {
+    const double cut = ri + 0.5 * (g.cell_size + skin);  // r_i + r_bin + skin
+    for (int a = 0; a < 3; ++a) {
+      const double width = g.len[a] / g.ncell[a];
+      reach[a] = 1 + static_cast<int>(cut / width);
+    }
+  }
+  CellBox box;
+  for (int a = 0; a < 3; ++a) {
+    if (a < 2 && 2 * reach[a] + 1 >= g.ncell[a]) {  // periodic and covering: every cell once
+      box.lo[a] = 0;
+      box.hi[a] = g.ncell[a] - 1;
+    } else if (a < 2) {
+      box.lo[a] = c[a] - reach[a];
+      box.hi[a] = c[a] + reach[a];
+    } else {
+      box.lo[a] = c[a] - reach[a] < 0 ? 0 : c[a] - reach[a];
+      box.hi[a] = c[a] + reach[a] >= g.ncell[a] ? g.ncell[a] - 1 : c[a] + reach[a];
+    }
+    if (a < 2) box.cover[a] = 2 * reach[a] + 1 >= g.ncell[a];
+  }
+  return box;
+}
+
+// Calls visit(j) for every candidate partner j != i of particle i (unordered), exactly once:
+// the bed particles of its cell box, then its system's large particles. One thread per
+// particle; a large particle's row is built by a team instead (LargeRows below), from the same
+// candidates.
 struct CandidateScan {
   Vec3View x;
   ScalarView radius;
@@ -165,45 +215,13 @@ struct CandidateScan {
   template <class F>
   KOKKOS_INLINE_FUNCTION void operator()(index_t i, F&& visit) const {
     const SystemGeometry& g = geom(sys(i));
-    const double ri = radius(i);
-    const bool i_large = ri > g.r_large;
-    int c[3];
-    cell_coords(g, load(x, i), c);
-    // Reach in cells: one for bed particles; enough to cover r_i + r_bin + skin for a large one.
-    int reach[3] = {1, 1, 1};
-    if (i_large) {
-      const double cut = ri + 0.5 * (g.cell_size + skin);  // r_i + r_bin + skin
-      for (int a = 0; a < 3; ++a) {
-        const double width = g.len[a] / g.ncell[a];
-        reach[a] = 1 + static_cast<int>(cut / width);
-      }
-    }
-    int lo[3], hi[3];
-    for (int a = 0; a < 3; ++a) {
-      if (a < 2 && 2 * reach[a] + 1 >= g.ncell[a]) {  // periodic and covering: every cell once
-        lo[a] = 0;
-        hi[a] = g.ncell[a] - 1;
-      } else if (a < 2) {
-        lo[a] = c[a] - reach[a];
-        hi[a] = c[a] + reach[a];
-      } else {
-        lo[a] = c[a] - reach[a] < 0 ? 0 : c[a] - reach[a];
-        hi[a] = c[a] + reach[a] >= g.ncell[a] ? g.ncell[a] - 1 : c[a] + reach[a];
-      }
-    }
-    const bool cover_x = 2 * reach[0] + 1 >= g.ncell[0];
-    const bool cover_y = 2 * reach[1] + 1 >= g.ncell[1];
-    for (int cz = lo[2]; cz <= hi[2]; ++cz) {
-      for (int yy = lo[1]; yy <= hi[1]; ++yy) {
-        const int cy = cover_y ? yy : (yy + g.ncell[1]) % g.ncell[1];
-        for (int xx = lo[0]; xx <= hi[0]; ++xx) {
-          const int cx = cover_x ? xx : (xx + g.ncell[0]) % g.ncell[0];
-          const index_t cell = cell_index(g, cx, cy, cz);
-          for (index_t j = cell_start(cell); j < cell_start(cell + 1); ++j) {
-            if (j == i || radius(j) > g.r_large) continue;
-            visit(j);
-          }
-        }
+    const CellBox box = cell_box(g, load(x, i), radius(i), skin);
+    const int ncells = box.count();
+    for (int t = 0; t < ncells; ++t) {
+      const index_t cell = box.cell(g, t);
+      for (index_t j = cell_start(cell); j < cell_start(cell + 1); ++j) {
+        if (j == i || radius(j) > g.r_large) continue;
+        visit(j);
       }
     }
     for (index_t k = large_prefix(g.begin); k < large_prefix(g.end); ++k) {
@@ -211,7 +229,48 @@ struct CandidateScan {
       if (j != i) visit(j);
     }
   }
+
+  // The same candidates of a large particle i in groups, for a team: group q < box.count() is
+  // the q-th cell of its box, the others its system's large particles, one each.
+  struct Groups {
+    index_t i;
+    Vec3 xi;
+    double ri;
+    BoxImage image;
+    CellBox box;
+    int ncells;
+    index_t large_begin;
+    int count;
+  };
+  KOKKOS_INLINE_FUNCTION Groups groups(index_t i) const {
+    const SystemGeometry& g = geom(sys(i));
+    Groups gr{i, load(x, i), radius(i), BoxImage(g), cell_box(g, load(x, i), radius(i), skin), 0, large_prefix(g.begin), 0};
+    gr.ncells = gr.box.count();
+    gr.count = gr.ncells + (large_prefix(g.end) - gr.large_begin);
+    return gr;
+  }
+  // Calls partner(j) for every candidate j of group q within the list's cut-off of i.
+  template <class F>
+  KOKKOS_INLINE_FUNCTION void partners_in_group(const Groups& gr, int q, F&& partner) const {
+    const SystemGeometry& g = geom(sys(gr.i));
+    const auto within = [&](index_t j) {
+      const double cut = gr.ri + radius(j) + skin;
+      if (norm2(gr.image(gr.xi - load(x, j))) < cut * cut) partner(j);
+    };
+    if (q < gr.ncells) {
+      const index_t cell = gr.box.cell(g, q);
+      for (index_t j = cell_start(cell); j < cell_start(cell + 1); ++j)
+        if (j != gr.i && radius(j) <= g.r_large) within(j);
+    } else {
+      const index_t j = large_idx(gr.large_begin + (q - gr.ncells));
+      if (j != gr.i) within(j);
+    }
+  }
 };
+
+using TeamPolicy = Kokkos::TeamPolicy<ExecSpace>;
+using TeamMember = TeamPolicy::member_type;
+using ScratchCounter = Kokkos::View<slot_t*, ExecSpace::scratch_memory_space, Kokkos::MemoryUnmanaged>;
 
 }  // namespace
 
@@ -223,14 +282,22 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
   auto radius = state.radius;
   auto sys = state.system;
   auto gid = state.gid;
-
+  auto large_idx = bins.large_idx;
+  const index_t nlarge = bins.nlarge;
+  // A large particle (an intruder: a few hundred partners among thousands of candidates) would
+  // hold up a one-thread-per-particle launch for milliseconds on a GPU, whatever the batch's
+  // size; its row is built by a team of threads instead: candidates spread over the team, the
+  // row sorted by rank (gids are distinct) and the springs carried by binary search.
+  TeamPolicy large_policy(nlarge > 0 ? nlarge : 1, Kokkos::AUTO);
   if (static_cast<index_t>(list.offset.extent(0)) != n + 1) list.offset = SlotView("segforce::NeighborList::offset", n + 1);
   auto offset = list.offset;
   Kokkos::parallel_for(
       "segforce::build_neighbor_list::count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
-        const BoxImage image(geom(sys(i)));
-        const Vec3 xi = load(x, i);
+        const SystemGeometry& g = geom(sys(i));
         const double ri = radius(i);
+        if (ri > g.r_large) return;  // count_large
+        const BoxImage image(g);
+        const Vec3 xi = load(x, i);
         slot_t cnt = 0;
         scan(i, [&](index_t j) {
           const double cut = ri + radius(j) + skin;
@@ -238,6 +305,17 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
         });
         offset(i + 1) = cnt;
       });
+  if (nlarge > 0) {
+    Kokkos::parallel_for(
+        "segforce::build_neighbor_list::count_large", large_policy, KOKKOS_LAMBDA(const TeamMember& team) {
+          const auto gr = scan.groups(large_idx(team.league_rank()));
+          slot_t cnt = 0;
+          Kokkos::parallel_reduce(
+              Kokkos::TeamThreadRange(team, gr.count),
+              [&](int q, slot_t& c) { scan.partners_in_group(gr, q, [&](index_t) { ++c; }); }, cnt);
+          Kokkos::single(Kokkos::PerTeam(team), [&]() { offset(gr.i + 1) = cnt; });
+        });
+  }
   Kokkos::parallel_scan(
       "segforce::build_neighbor_list::scan", Kokkos::RangePolicy<ExecSpace>(0, n + 1),
       KOKKOS_LAMBDA(index_t i, slot_t & run, bool final) {
@@ -263,9 +341,11 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
 
   Kokkos::parallel_for(
       "segforce::build_neighbor_list::fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
-        const BoxImage image(geom(sys(i)));
-        const Vec3 xi = load(x, i);
+        const SystemGeometry& g = geom(sys(i));
         const double ri = radius(i);
+        if (ri > g.r_large) return;  // fill_large
+        const BoxImage image(g);
+        const Vec3 xi = load(x, i);
         const slot_t b = offset(i);
         slot_t e = b;
         scan(i, [&](index_t j) {
@@ -295,6 +375,50 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
           }
         }
       });
+  if (nlarge > 0) {
+    // 1. The partners in any order (a team counter), each slot's hist(s, 0) and hist(s, 1)
+    // holding the partner's index and gid for now (both exact in a double: < 2^53);
+    // 2. every partner to its rank among the row's gids; 3. the springs, by binary search in
+    // the old row (gid-ordered too).
+    large_policy.set_scratch_size(0, Kokkos::PerTeam(ScratchCounter::shmem_size(1)));
+    Kokkos::parallel_for(
+        "segforce::build_neighbor_list::fill_large", large_policy, KOKKOS_LAMBDA(const TeamMember& team) {
+          const auto gr = scan.groups(large_idx(team.league_rank()));
+          const index_t i = gr.i;
+          const slot_t b = offset(i), len = offset(i + 1) - b;
+          ScratchCounter filled(team.team_scratch(0), 1);
+          Kokkos::single(Kokkos::PerTeam(team), [&]() { filled(0) = 0; });
+          team.team_barrier();
+          Kokkos::parallel_for(Kokkos::TeamThreadRange(team, gr.count), [&](int q) {
+            scan.partners_in_group(gr, q, [&](index_t j) {
+              const slot_t s = b + Kokkos::atomic_fetch_add(&filled(0), slot_t(1));
+              hist(s, 0) = static_cast<double>(j);
+              hist(s, 1) = static_cast<double>(gid(j));
+            });
+          });
+          team.team_barrier();
+          Kokkos::parallel_for(Kokkos::TeamThreadRange(team, len), [&](slot_t s) {
+            const double key = hist(b + s, 1);
+            slot_t rank = 0;
+            for (slot_t u = 0; u < len; ++u) rank += hist(b + u, 1) < key ? 1 : 0;
+            idx(b + rank) = static_cast<index_t>(hist(b + s, 0));
+          });
+          team.team_barrier();
+          const slot_t k0 = have_old ? old_offset(order(i)) : 0;
+          const slot_t k1 = have_old ? old_offset(order(i) + 1) : 0;
+          Kokkos::parallel_for(Kokkos::TeamThreadRange(team, len), [&](slot_t s) {
+            const gid_t want = gid(idx(b + s));
+            slot_t lo = k0, hi = k1;
+            while (lo < hi) {
+              const slot_t mid = lo + (hi - lo) / 2;
+              if (old_gid(old_idx(mid)) < want) lo = mid + 1;
+              else hi = mid;
+            }
+            const bool found = lo < k1 && old_gid(old_idx(lo)) == want;
+            for (int a = 0; a < 3; ++a) hist(b + s, a) = found ? old_hist(lo, a) : 0.0;
+          });
+        });
+  }
 }
 
 void build_pair_links(const ParticleState& state, NeighborList& list) {

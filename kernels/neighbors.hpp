@@ -34,6 +34,7 @@ struct CellBins {
   IndexView order;        // scratch: sorted position -> previous index
   IndexView large_prefix; // size N+1: number of large particles before sorted index i
   IndexView large_idx;    // indices of large particles, in sorted order
+  index_t nlarge = 0;     // how many (the first nlarge entries of large_idx)
   Vec3View x_build;       // positions at the last rebuild
   // Scratch of the counting sort, kept between rebuilds (allocated on first use): a device
   // allocation and its free cost tens to hundreds of microseconds on a GPU, at every rebuild.

@@ -311,18 +311,39 @@ void expect_bitwise_equal(const Engine& a, const Engine& b, const std::string& w
   }
 }
 
+// The sliding pile with a sphere of radius 2 d (four times the bed's: a "large" particle, whose
+// row a team of threads builds) landing on it and sliding across: its own slots hold springs
+// of dozens of contacts that start, slide and end.
+SystemSpec large_on_pile(double d) {
+  SystemSpec s = sliding_pile(d, 12, 2, 5);
+  s.len[2] = 8 * d;
+  const double top = 0.5 * d + 2 * d / std::sqrt(2.0);  // the second layer's centres
+  s.particles.push_back(sphere(Vec3(s.lo[0] + 6 * d, s.lo[1] + 6 * d, top + 2.5 * d), Vec3(0.4, 0.15, -1.0), 2 * d, 2500));
+  return s;
+}
+
 // Reference: the same system without forced rebuilds. Rebuilding (sort + list + spring
 // carry-over by partner gid) before every step must change nothing, not even the last bit.
+// Both force schemes: gather reads each side's own copy of a spring (a large particle's too),
+// pair-once only the pair's owner's.
 TEST(NeighborHistory, SpringsSurviveForcedRebuildsBitwise) {
   const double d = 0.005;
-  struct Case { const char* name; SystemSpec spec; long steps; };
-  const Case cases[] = {{"single_slider", single_slider(d), 1000}, {"sliding_pile", sliding_pile(d, 6, 3, 3), 400}};
+  struct Case { const char* name; SystemSpec spec; long steps; ForceScheme scheme; };
+  const Case cases[] = {{"single_slider", single_slider(d), 1000, ForceScheme::automatic},
+                        {"sliding_pile", sliding_pile(d, 6, 3, 3), 400, ForceScheme::automatic},
+                        {"large_on_pile gather", large_on_pile(d), 600, ForceScheme::gather},
+                        {"large_on_pile pair-once", large_on_pile(d), 600, ForceScheme::pair_once}};
   for (const Case& c : cases) {
     EngineConfig cfg;
     cfg.dt = 1e-5;
+    cfg.force_scheme = c.scheme;
     const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
     Engine a(cfg, mats, {c.spec}), b(cfg, mats, {c.spec});
     int max_springs = 0;
+    // The large sphere (the last one) and its loaded springs, summed over the checks: the case
+    // must load some for the comparison to test their carry-over (17 when written).
+    const gid_t big = c.spec.particles.back().radius > 1.5 * d ? static_cast<gid_t>(c.spec.particles.size() - 1) : -1;
+    int big_springs = 0;
     for (long k = 0; k < c.steps; ++k) {
       a.force_rebuild();
       a.step();
@@ -331,10 +352,14 @@ TEST(NeighborHistory, SpringsSurviveForcedRebuildsBitwise) {
         expect_bitwise_equal(a, b, std::string(c.name) + " step " + std::to_string(k + 1));
         if (HasFatalFailure()) return;
         max_springs = std::max(max_springs, touching_with_spring(b));
+        if (big >= 0)
+          for (const auto& kv : spring_map(b))
+            big_springs += kv.first.first == big && norm2(kv.second) > 0 ? 1 : 0;
       }
     }
     EXPECT_GT(a.rebuild_count(), b.rebuild_count() + c.steps / 2) << c.name;
     EXPECT_GE(max_springs, 2) << c.name << ": no loaded tangential springs to carry";
+    if (big >= 0) EXPECT_GE(big_springs, 8) << c.name << ": too few loaded springs on the large sphere's side (" << big_springs << ")";
   }
 }
 

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# A against B on the GPU machine, in one call: builds the `segforce` binary of another commit
+# (a `git archive` tarball made here and carried in .device/) beside this tree's build/cuda, then
+# runs each campaign bench with both binaries in turn, ROUNDS times, so that the two are timed on
+# the same card minutes apart (bench/README.md, "Campaigns").
+#   here:  git archive COMMIT | gzip > .device/base.tar.gz
+#   there: scripts/device.sh build && bench/ab_campaign.sh .device/base.tar.gz OUT ROUNDS FILE...
+# Each run's log goes to OUT/<file>-<a|b>-<round>.log; a summary line per run is printed.
+set -uo pipefail
+[ $# -ge 4 ] || { sed -n '2,8p' "$0"; exit 2; }
+tarball=$1 out=$2 rounds=$3
+shift 3
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+base=${SEGFORCE_AB_BASE:-/tmp/segforce-base}
+mkdir -p "$out" "$base"
+tar -xzf "$tarball" -C "$base"
+prefix_root=${SEGFORCE_CACHE:-$HOME/.cache/segforce}/bundle-root/usr
+(cd "$base" && cmake --preset cuda -DCMAKE_PREFIX_PATH="$prefix_root" -DCMAKE_POLICY_VERSION_MINIMUM=3.5 \
+  -DCMAKE_CXX_COMPILER="$("$root"/scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper" \
+  -DGTest_DIR="$prefix_root/lib/x86_64-linux-gnu/cmake/GTest" >"$out/base-configure.log" 2>&1 &&
+  cmake --build build/cuda -j "$(nproc)" --target segforce >"$out/base-build.log" 2>&1) ||
+  { echo "base build failed"; tail -20 "$out/base-build.log"; exit 1; }
+a=$base/build/cuda/segforce
+b=$root/build/cuda/segforce
+echo "A: $("$a" --version 2>&1 | head -1)"
+echo "B: $("$b" --version 2>&1 | head -1)"
+for r in $(seq 1 "$rounds"); do
+  for file in "$@"; do
+    tag=$(basename "$file" .toml)
+    for side in a b; do
+      exe=$a
+      [ "$side" = b ] && exe=$b
+      rm -rf out/bench
+      t0=$(date +%s.%N)
+      "$exe" campaign "$file" --batch 512 --batch-particles 40000000 -q >"$out/$tag-$side-$r.log" 2>&1
+      rc=$?
+      t1=$(date +%s.%N)
+      echo "$tag $side round $r: rc $rc, $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.1f", b - a}') s"
+      grep -E '^  phase|^campaign' "$out/$tag-$side-$r.log" | sed 's/^/    /'
+    done
+  done
+done
