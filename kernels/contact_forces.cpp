@@ -78,36 +78,88 @@ struct GatherForces {
   ByteView mobility, flags;
   ControlView control;
 
-  KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
-    const Side a = law.side(i);
-    Vec3 force, torque;
-    const slot_t end = offset(i + 1);
-    for (slot_t k = offset(i); k < end; ++k) {
-      const index_t j = idx(k);
-      const std::uint8_t mob_j = mobility(j);
-      if (a.mob != MOBILE && mob_j != MOBILE) continue;  // wall against wall: no contact law
-      PairKinematics kin;
-      law.geometry(a, j, kin);
-      double r2;
-      if (!PairLaw::overlaps(kin, r2)) {  // apart: the spring resets, nothing else to do
-        if (Advance) store(hist, k, Vec3());
-        continue;
-      }
-      Vec3 spring = load(hist, k);
-      const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring, Sync, Advance);
-      if (Advance) store(hist, k, spring);
-      force += pf.force;
-      torque += pf.torque;
+  // Slot k of i: adds the pair's force and torque on i (nothing for a pair apart or wall
+  // against wall) and advances the spring.
+  KOKKOS_FORCEINLINE_FUNCTION void slot(const Side& a, slot_t k, Vec3& force, Vec3& torque) const {
+    const index_t j = idx(k);
+    const std::uint8_t mob_j = mobility(j);
+    if (a.mob != MOBILE && mob_j != MOBILE) return;  // wall against wall: no contact law
+    PairKinematics kin;
+    law.geometry(a, j, kin);
+    double r2;
+    if (!PairLaw::overlaps(kin, r2)) {  // apart: the spring resets, nothing else to do
+      if (Advance) store(hist, k, Vec3());
+      return;
     }
+    Vec3 spring = load(hist, k);
+    const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring, Sync, Advance);
+    if (Advance) store(hist, k, spring);
+    force += pf.force;
+    torque += pf.torque;
+  }
+  KOKKOS_INLINE_FUNCTION void finish(const Side& a, index_t i, Vec3 force, const Vec3& torque) const {
     if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, a.v, flags(i));
     store(f, i, force);
     store(t, i, torque);
   }
+
+  KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
+    const Side a = law.side(i);
+    if (a.r > law.geom(a.sys).r_large) return;  // GatherLarge
+    Vec3 force, torque;
+    const slot_t end = offset(i + 1);
+    for (slot_t k = offset(i); k < end; ++k) slot(a, k, force, torque);
+    finish(a, i, force, torque);
+  }
+};
+
+// The rows of the large particles (an intruder's: a few hundred slots, which would hold one
+// thread, and the whole launch, for far longer than a bed particle's dozen) by a team each, in
+// tiles of kTile slots: the team evaluates a tile's slots at once into scratch, then one thread
+// adds them to the sums in slot order. That is the one-thread kernel's order and arithmetic, so
+// the forces are bitwise those the bed kernel would give, whatever the team's size.
+template <bool Sync, bool Advance>
+struct GatherLarge {
+  static constexpr int kTile = 128;
+  using Team = Kokkos::TeamPolicy<ExecSpace>::member_type;
+  using Scratch = Kokkos::View<double* [6], Kokkos::LayoutRight, ExecSpace::scratch_memory_space, Kokkos::MemoryUnmanaged>;
+  GatherForces<Sync, Advance> g;
+  IndexView large_idx;
+
+  KOKKOS_INLINE_FUNCTION void operator()(const Team& team) const {
+    const index_t i = large_idx(team.league_rank());
+    const Side a = g.law.side(i);
+    Scratch tile(team.team_scratch(0), kTile);
+    Vec3 force, torque;  // the sums, on the thread that adds (team rank 0)
+    const slot_t begin = g.offset(i), end = g.offset(i + 1);
+    for (slot_t t0 = begin; t0 < end; t0 += kTile) {
+      const int len = end - t0 < kTile ? static_cast<int>(end - t0) : kTile;
+      Kokkos::parallel_for(Kokkos::TeamThreadRange(team, len), [&](int q) {
+        Vec3 fq, tq;
+        g.slot(a, t0 + q, fq, tq);
+        tile(q, 0) = fq.x, tile(q, 1) = fq.y, tile(q, 2) = fq.z;
+        tile(q, 3) = tq.x, tile(q, 4) = tq.y, tile(q, 5) = tq.z;
+      });
+      team.team_barrier();
+      if (team.team_rank() == 0)
+        for (int q = 0; q < len; ++q) {
+          force += Vec3(tile(q, 0), tile(q, 1), tile(q, 2));
+          torque += Vec3(tile(q, 3), tile(q, 4), tile(q, 5));
+        }
+      team.team_barrier();
+    }
+    if (team.team_rank() == 0) g.finish(a, i, force, torque);
+  }
 };
 
 template <bool Sync, bool Advance>
-void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n) {
+void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n, const CellBins& bins) {
   Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
+  if (bins.nlarge == 0) return;
+  using Large = GatherLarge<Sync, Advance>;
+  Kokkos::TeamPolicy<ExecSpace> policy(bins.nlarge, Kokkos::AUTO);
+  policy.set_scratch_size(0, Kokkos::PerTeam(Large::Scratch::shmem_size(Large::kTile)));
+  Kokkos::parallel_for("segforce::compute_forces::large", policy, Large{kernel, bins.large_idx});
 }
 
 // Three doubles of a row from `at` (by value: a static constexpr member bound to a reference
@@ -217,9 +269,9 @@ void springs_to_slots(const NeighborList& list, const PairBuffer& pairs) {
       });
 }
 
-bool compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
-                    const ControlView& control, const ForceParams& params, bool advance_springs,
-                    const PairBuffer* pairs, double kick_dt) {
+bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
+                    const GeometryView& geom, const ControlView& control, const ForceParams& params,
+                    bool advance_springs, const PairBuffer* pairs, double kick_dt) {
   const PairLaw law{state.x,        state.v,      state.w, state.radius,     state.mass,
                     state.material, state.mobility, state.system, geom, params.materials, params.dt};
   auto x = state.x;
@@ -238,13 +290,13 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
   const index_t n = state.size();
   if (pairs == nullptr) {
     if (params.synchronised && advance)
-      gather_forces(GatherForces<true, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
+      gather_forces(GatherForces<true, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
     else if (params.synchronised)
-      gather_forces(GatherForces<true, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
+      gather_forces(GatherForces<true, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
     else if (advance)
-      gather_forces(GatherForces<false, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
+      gather_forces(GatherForces<false, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
     else
-      gather_forces(GatherForces<false, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n);
+      gather_forces(GatherForces<false, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
     return false;
   }
 

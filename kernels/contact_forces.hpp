@@ -77,10 +77,11 @@ struct ForceParams {
 // springs there and leaves list.xi as it was). With `kick_dt` > 0 the pair-once scheme also does
 // the second half kick of a step of kick_dt (kernels/integrate.hpp) in its gather pass, each
 // particle's as soon as its force is summed; the gather scheme cannot (its kernel reads the
-// partners' velocities). Returns whether it kicked.
-bool compute_forces(const ParticleState& state, const NeighborList& list, const GeometryView& geom,
-                    const ControlView& control, const ForceParams& params, bool advance_springs = true,
-                    const PairBuffer* pairs = nullptr, double kick_dt = 0);
+// partners' velocities). Returns whether it kicked. `bins` names the large particles (those
+// of the last sort_by_cell), whose rows the gather scheme sums with a team each.
+bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
+                    const GeometryView& geom, const ControlView& control, const ForceParams& params,
+                    bool advance_springs = true, const PairBuffer* pairs = nullptr, double kick_dt = 0);
 
 // Reduced mass of a pair: the mobile particle's mass against a frozen or rigid partner.
 KOKKOS_INLINE_FUNCTION double pair_mass(double mi, double mj, std::uint8_t mob_i, std::uint8_t mob_j) {

@@ -215,7 +215,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   tether_plan_ = ReductionPlan::make(tether_ranges);
 
   rebuild();
-  compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/false, pair_buffer());
+  compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/false, pair_buffer());
 }
 
 void Engine::push_controls() {
@@ -256,7 +256,7 @@ void Engine::step() {
   const double worst = kick_drift(state_, geom_, control_, dt, bins_.x_build, frames_, frame_read_);
   frame_read_ ^= 1;
   if (worst > config_.skin) rebuild();
-  if (!compute_forces(state_, list_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(), dt))
+  if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(), dt))
     kick(state_, dt);
   if (pair_once_) springs_in_slots_ = false;
   ++step_;

@@ -352,14 +352,17 @@ TEST(NeighborHistory, SpringsSurviveForcedRebuildsBitwise) {
         expect_bitwise_equal(a, b, std::string(c.name) + " step " + std::to_string(k + 1));
         if (HasFatalFailure()) return;
         max_springs = std::max(max_springs, touching_with_spring(b));
-        if (big >= 0)
+        if (big >= 0) {
           for (const auto& kv : spring_map(b))
             big_springs += kv.first.first == big && norm2(kv.second) > 0 ? 1 : 0;
+        }
       }
     }
     EXPECT_GT(a.rebuild_count(), b.rebuild_count() + c.steps / 2) << c.name;
     EXPECT_GE(max_springs, 2) << c.name << ": no loaded tangential springs to carry";
-    if (big >= 0) EXPECT_GE(big_springs, 8) << c.name << ": too few loaded springs on the large sphere's side (" << big_springs << ")";
+    if (big >= 0) {
+      EXPECT_GE(big_springs, 8) << c.name << ": too few loaded springs on the large sphere's side (" << big_springs << ")";
+    }
   }
 }
 
