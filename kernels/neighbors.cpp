@@ -161,7 +161,16 @@ struct CellBox {
   int lo[3], hi[3];
   bool cover[2];
   KOKKOS_INLINE_FUNCTION int count() const { return (hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1) * (hi[2] - lo[2] + 1); }
-  // Global cell of the box's t-th cell (x fastest), 0 <= t < count().
+  // f(cell) for every global cell of the box (nested loops: no divisions, for the bed's rows).
+  template <class F>
+  KOKKOS_INLINE_FUNCTION void for_each_cell(const SystemGeometry& g, F&& f) const {
+    for (int cz = lo[2]; cz <= hi[2]; ++cz)
+      for (int yy = lo[1]; yy <= hi[1]; ++yy) {
+        const int cy = cover[1] ? yy : (yy + g.ncell[1]) % g.ncell[1];
+        for (int xx = lo[0]; xx <= hi[0]; ++xx) f(cell_index(g, cover[0] ? xx : (xx + g.ncell[0]) % g.ncell[0], cy, cz));
+      }
+  }
+  // Global cell of the box's t-th cell (x fastest), 0 <= t < count(): for a team's threads.
   KOKKOS_INLINE_FUNCTION index_t cell(const SystemGeometry& g, int t) const {
     const int nx = hi[0] - lo[0] + 1, ny = hi[1] - lo[1] + 1;
     const int xx = lo[0] + t % nx, yy = lo[1] + (t / nx) % ny, cz = lo[2] + t / (nx * ny);
@@ -215,15 +224,12 @@ struct CandidateScan {
   template <class F>
   KOKKOS_INLINE_FUNCTION void operator()(index_t i, F&& visit) const {
     const SystemGeometry& g = geom(sys(i));
-    const CellBox box = cell_box(g, load(x, i), radius(i), skin);
-    const int ncells = box.count();
-    for (int t = 0; t < ncells; ++t) {
-      const index_t cell = box.cell(g, t);
+    cell_box(g, load(x, i), radius(i), skin).for_each_cell(g, [&](index_t cell) {
       for (index_t j = cell_start(cell); j < cell_start(cell + 1); ++j) {
         if (j == i || radius(j) > g.r_large) continue;
         visit(j);
       }
-    }
+    });
     for (index_t k = large_prefix(g.begin); k < large_prefix(g.end); ++k) {
       const index_t j = large_idx(k);
       if (j != i) visit(j);
