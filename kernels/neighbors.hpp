@@ -8,6 +8,9 @@
 // Particles larger than their system's r_large (intruders) are not binned with the others:
 // every particle checks its system's short list of large ones directly, and a large particle
 // scans the cells within its own reach. The cell size therefore follows the bed particles.
+// A large particle's row (hundreds of partners among thousands of candidates for an intruder of
+// 8 bed diameters) is built by a team of threads, so that it does not hold up the launch
+// (build_neighbor_list); the gather force kernel sums such rows by a team too.
 #include "kernels/particles.hpp"
 
 #include <vector>
