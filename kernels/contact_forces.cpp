@@ -157,7 +157,7 @@ void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n, const C
   Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
   if (bins.nlarge == 0) return;
   using Large = GatherLarge<Sync, Advance>;
-  Kokkos::TeamPolicy<ExecSpace> policy(bins.nlarge, Kokkos::AUTO);
+  Kokkos::TeamPolicy<ExecSpace> policy = large_row_policy(bins.nlarge);
   policy.set_scratch_size(0, Kokkos::PerTeam(Large::Scratch::shmem_size(Large::kTile)));
   Kokkos::parallel_for("segforce::compute_forces::large", policy, Large{kernel, bins.large_idx});
 }

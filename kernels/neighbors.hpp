@@ -58,6 +58,18 @@ KOKKOS_INLINE_FUNCTION index_t cell_index(const SystemGeometry& g, int cx, int c
   return g.cell_begin + (cz * g.ncell[1] + cy) * g.ncell[0] + cx;
 }
 
+// The launch for the large particles' rows (a team per particle, `league` of them): the team
+// size the backend picks on a device; on the host backends every thread of the pool up to 8,
+// so that the CPU runs, and the OpenMP tests with several threads check, these kernels with
+// teams of more than one thread as a GPU does. The results do not depend on the team size.
+inline Kokkos::TeamPolicy<ExecSpace> large_row_policy(index_t league) {
+  if (Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible) {
+    const int threads = concurrency();
+    return Kokkos::TeamPolicy<ExecSpace>(league, threads < 8 ? threads : 8);
+  }
+  return Kokkos::TeamPolicy<ExecSpace>(league, Kokkos::AUTO);
+}
+
 // Host side: sizes the cell grid of each system from its bin radius and the skin.
 // Throws with a clear message when a periodic box is too small for three cells.
 void size_cell_grids(std::vector<SystemGeometry>& geoms, const std::vector<double>& r_bin, double skin);
