@@ -44,10 +44,14 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
       EXPECT_GE(entry.seconds, 0) << name;
       sum += entry.seconds;
     }
+    // The profile's clock is read first: it started after t0, so it has run no longer than
+    // `wall` read after it (read the other way round, the two reads' gap can exceed the time
+    // the profile took to start, and the test failed by 0.1 us in a CI run).
+    const double profiled = profile.wall_seconds();
     wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     EXPECT_GT(sum, 0);
     EXPECT_LE(sum, wall);
-    EXPECT_LE(profile.wall_seconds(), wall);
+    EXPECT_LE(profiled, wall);
     const std::string text = profile.report(3);
     EXPECT_NE(text.find("segforce::compute_forces"), std::string::npos) << text;
     EXPECT_NE(text.find("more kernels"), std::string::npos) << text;
