@@ -211,8 +211,8 @@ KOKKOS_INLINE_FUNCTION CellBox cell_box(const SystemGeometry& g, const Vec3& xi,
 
 // Calls visit(j) for every candidate partner j != i of particle i (unordered), exactly once:
 // the bed particles of its cell box, then its system's large particles. One thread per
-// particle; a large particle's row is built by a team instead (LargeRows below), from the same
-// candidates.
+// particle; a large particle's row is built by a team instead (groups(), count_large and
+// fill_large below), from the same candidates.
 struct CandidateScan {
   Vec3View x;
   ScalarView radius;
