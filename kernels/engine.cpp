@@ -572,6 +572,16 @@ void Engine::restore(const EngineState& st) {
         refuse("particle gid " + std::to_string(g) + " differs in system, mobility or radius");
     }
   }
+  // The spring pairs, before anything of this engine changes (the last check below can only be
+  // made on the rebuilt list; when it refuses, the engine goes back to `before`).
+  const std::size_t pairs = st.spring_pairs.size() / 2;
+  for (std::size_t p = 0; p < pairs; ++p) {
+    const gid_t i = st.spring_pairs[2 * p], j = st.spring_pairs[2 * p + 1];
+    if (i < 0 || i >= n || j < 0 || j >= n ||
+        (p > 0 && (i < st.spring_pairs[2 * p - 2] || (i == st.spring_pairs[2 * p - 2] && j <= st.spring_pairs[2 * p - 1]))))
+      refuse("spring pairs are not ascending gid pairs of this engine's particles");
+  }
+  const EngineState before = save();
   // 1. Every array in gid order (index = gid), positions at the last rebuild for now.
   upload3(state_.x, st.x_build);
   upload3(state_.v, st.v);
@@ -591,7 +601,6 @@ void Engine::restore(const EngineState& st) {
     upload1(state_.gid, identity);
   }
   // 2. The saved springs as a neighbour list in this order (partner index = partner gid).
-  const std::size_t pairs = st.spring_pairs.size() / 2;
   NeighborList saved;
   saved.offset = SlotView("segforce::NeighborList::offset", n + 1);
   saved.idx = IndexView("segforce::NeighborList::idx", pairs);
@@ -602,12 +611,8 @@ void Engine::restore(const EngineState& st) {
     auto idx = Kokkos::create_mirror_view(saved.idx);
     for (index_t g = 0; g <= n; ++g) off(g) = 0;
     for (std::size_t p = 0; p < pairs; ++p) {
-      const gid_t i = st.spring_pairs[2 * p], j = st.spring_pairs[2 * p + 1];
-      if (i < 0 || i >= n || j < 0 || j >= n || (p > 0 && (i < st.spring_pairs[2 * p - 2] ||
-                                                            (i == st.spring_pairs[2 * p - 2] && j <= st.spring_pairs[2 * p - 1]))))
-        refuse("spring pairs are not ascending gid pairs of this engine's particles");
-      ++off(i + 1);
-      idx(p) = static_cast<index_t>(j);
+      ++off(st.spring_pairs[2 * p] + 1);
+      idx(p) = static_cast<index_t>(st.spring_pairs[2 * p + 1]);
     }
     for (index_t g = 0; g < n; ++g) off(g + 1) += off(g);
     Kokkos::deep_copy(saved.offset, off);
@@ -641,8 +646,10 @@ void Engine::restore(const EngineState& st) {
   // Every saved spring must have found its slot again (it does when x_build is the state's own).
   const EngineState check = save();
   if (check.spring_pairs != st.spring_pairs ||
-      (!st.springs.empty() && std::memcmp(check.springs.data(), st.springs.data(), st.springs.size() * sizeof(double)) != 0))
+      (!st.springs.empty() && std::memcmp(check.springs.data(), st.springs.data(), st.springs.size() * sizeof(double)) != 0)) {
+    restore(before);  // this engine's own state: its springs match its list
     refuse("the saved springs do not match the neighbour list rebuilt from the saved rebuild positions");
+  }
 }
 
 std::size_t Engine::device_bytes() const {

@@ -127,6 +127,7 @@ class Engine {
   // rebuild, which gives the sorted order and list of the interrupted run exactly, and carries
   // the saved springs over; then the current positions are put in. Step and rebuild counters,
   // forces and controls are the saved ones, so the next step() is the one the run would have made.
+  // A refused state leaves the engine as it was, bit for bit.
   void restore(const EngineState& state);
 
   // Adds this instant's z-profile slab sums (kernels/profiles.hpp) into acc (S x nslab x NCOL);

@@ -30,6 +30,7 @@
 #include <random>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <fcntl.h>
 #include <spawn.h>
@@ -251,11 +252,20 @@ pid_t spawn(const std::vector<std::string>& args, const std::string& log) {
   posix_spawn_file_actions_init(&fa);
   posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  // The child's environment: this process's, with one OpenMP thread. Only the child's: setting
+  // them here would change what later tests of this process read (KokkosBackend compares the
+  // thread count with OMP_NUM_THREADS).
+  std::vector<std::string> env = {"OMP_NUM_THREADS=1", "OMP_PROC_BIND=false", "OMP_WAIT_POLICY=PASSIVE"};
+  for (char** e = environ; *e != nullptr; ++e) {
+    const std::string kv = *e;
+    if (kv.rfind("OMP_NUM_THREADS=", 0) != 0 && kv.rfind("OMP_PROC_BIND=", 0) != 0 && kv.rfind("OMP_WAIT_POLICY=", 0) != 0)
+      env.push_back(kv);
+  }
+  std::vector<char*> envp;
+  for (auto& kv : env) envp.push_back(kv.data());
+  envp.push_back(nullptr);
   pid_t pid = -1;
-  setenv("OMP_NUM_THREADS", "1", 1);
-  setenv("OMP_PROC_BIND", "false", 1);
-  setenv("OMP_WAIT_POLICY", "PASSIVE", 1);
-  const int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
+  const int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), envp.data());
   posix_spawn_file_actions_destroy(&fa);
   return rc == 0 ? pid : -1;
 }

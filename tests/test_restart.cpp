@@ -96,5 +96,52 @@ TEST(Restart, EngineRefusesAStateOfOtherParticles) {
   }
 }
 
+// A state refused by restore leaves the engine untouched: its saved state is the same bits as
+// before, and it goes on as an engine that was never offered the bad state (reference: that
+// engine). One state is refused before anything is uploaded (spring pairs out of order), the other
+// only after the list was rebuilt from it (a spring between spheres that are nowhere near each
+// other, which no rebuilt list can hold).
+TEST(Restart, ARefusedStateLeavesTheEngineAsItWas) {
+  const SystemSpec spec = sheared_pile();
+  const long M = 400;
+  Engine a(config(), materials(), {spec});
+  a.run(700);
+  EngineState good = a.save();
+  ASSERT_GE(good.spring_pairs.size(), 4u);
+
+  EngineState unordered = good;
+  std::swap(unordered.spring_pairs[0], unordered.spring_pairs[2]);
+  std::swap(unordered.spring_pairs[1], unordered.spring_pairs[3]);
+  EngineState far = good;
+  {
+    // A pair of the first sphere with the sphere farthest from it at the last rebuild.
+    const gid_t i = far.spring_pairs[0];
+    gid_t j = i;
+    double best = -1;
+    for (std::size_t g = 0; g < far.radius.size(); ++g) {
+      double d2 = 0;
+      for (int c = 0; c < 3; ++c) d2 += std::pow(far.x_build[3 * g + c] - far.x_build[3 * i + c], 2);
+      if (d2 > best && static_cast<gid_t>(g) > i) best = d2, j = static_cast<gid_t>(g);
+    }
+    // Insert (i, j) in gid order among i's pairs.
+    std::size_t p = 0;
+    while (p < far.spring_pairs.size() / 2 && (far.spring_pairs[2 * p] < i || (far.spring_pairs[2 * p] == i && far.spring_pairs[2 * p + 1] < j))) ++p;
+    ASSERT_FALSE(p < far.spring_pairs.size() / 2 && far.spring_pairs[2 * p] == i && far.spring_pairs[2 * p + 1] == j);
+    far.spring_pairs.insert(far.spring_pairs.begin() + 2 * p, {i, j});
+    far.springs.insert(far.springs.begin() + 3 * p, {1e-6, 0, 0});
+  }
+  for (const EngineState* bad : {&unordered, &far}) {
+    Engine b(config(), materials(), {spec});
+    b.run(300);
+    const EngineState before = b.save();
+    EXPECT_THROW(b.restore(*bad), std::invalid_argument);
+    EXPECT_TRUE(test::same_bits(b.save(), before)) << "the refused state changed the engine";
+    Engine ref(config(), materials(), {spec});
+    ref.run(300 + M);
+    b.run(M);
+    EXPECT_TRUE(test::same_bits(b.save(), ref.save())) << "the engine does not go on as before the refusal";
+  }
+}
+
 }  // namespace
 }  // namespace segforce
