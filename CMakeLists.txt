@@ -52,7 +52,12 @@ execute_process(COMMAND git rev-parse --short=12 HEAD WORKING_DIRECTORY ${CMAKE_
   OUTPUT_VARIABLE SEGFORCE_GIT_COMMIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
 execute_process(COMMAND git status --porcelain --untracked-files=no WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
   OUTPUT_VARIABLE _dirty OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-if(NOT SEGFORCE_GIT_COMMIT)
+# A copy of the tree whose git history is not the source's (a `git archive` tarball, the GPU
+# machine's copy of a working tree: scripts/device.sh stamp) names its commit instead.
+set(SEGFORCE_GIT_COMMIT_OVERRIDE "" CACHE STRING "commit to stamp instead of the checkout's own (empty: git's)")
+if(SEGFORCE_GIT_COMMIT_OVERRIDE)
+  set(SEGFORCE_GIT_COMMIT "${SEGFORCE_GIT_COMMIT_OVERRIDE}")
+elseif(NOT SEGFORCE_GIT_COMMIT)
   set(SEGFORCE_GIT_COMMIT "unknown")
 elseif(_dirty)
   set(SEGFORCE_GIT_COMMIT "${SEGFORCE_GIT_COMMIT}-dirty")

@@ -15,7 +15,10 @@ base=${SEGFORCE_AB_BASE:-/tmp/segforce-base}
 mkdir -p "$out" "$base"
 tar -xzf "$tarball" -C "$base"
 prefix_root=${SEGFORCE_CACHE:-$HOME/.cache/segforce}/bundle-root/usr
+# git archive puts the commit in the tarball's header; the base build is stamped with it.
+base_commit=$(gzip -dc "$tarball" | git get-tar-commit-id 2>/dev/null | cut -c1-12)
 (cd "$base" && cmake --preset cuda -DCMAKE_PREFIX_PATH="$prefix_root" -DCMAKE_POLICY_VERSION_MINIMUM=3.5 \
+  -DSEGFORCE_GIT_COMMIT_OVERRIDE="$base_commit" \
   -DCMAKE_CXX_COMPILER="$("$root"/scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper" \
   -DGTest_DIR="$prefix_root/lib/x86_64-linux-gnu/cmake/GTest" >"$out/base-configure.log" 2>&1 &&
   cmake --build build/cuda -j "$(nproc)" --target segforce >"$out/base-build.log" 2>&1) ||

@@ -3,6 +3,10 @@
 #
 #   scripts/device.sh prepare      (here, with network) fills .device/ (git-ignored) with the
 #                                  Kokkos source and the header-only .debs the build needs
+#   scripts/device.sh stamp        (here, before each device call) writes this checkout's commit
+#                                  (with -dirty for uncommitted edits) to .device/commit, which the
+#                                  build stamps into the binaries: the GPU machine's copy of the
+#                                  tree does not have this checkout's git history
 #   scripts/device.sh build        (on the GPU machine) Kokkos for CUDA, then the cuda preset
 #   scripts/device.sh test         ctest on the CUDA build
 #   scripts/device.sh bench OUT    benchmarks, JSON records into OUT
@@ -36,13 +40,23 @@ shift || true
 case "$cmd" in
   prepare)
     scripts/setup.sh --no-apt --bundle "$bundle"
+    "$0" stamp
+    ;;
+  stamp)
+    mkdir -p "$bundle"
+    commit=$(git rev-parse --short=12 HEAD)
+    [ -z "$(git status --porcelain --untracked-files=no)" ] || commit=$commit-dirty
+    echo "$commit" >"$bundle/commit"
+    echo "[device] $bundle/commit: $commit"
     ;;
   build)
     export SEGFORCE_JOBS=${SEGFORCE_JOBS:-$(nproc)}
     scripts/setup.sh --cuda --no-apt --from-bundle "$bundle"
     prefix_root=${SEGFORCE_CACHE:-$HOME/.cache/segforce}/bundle-root/usr
+    stamp=
+    [ ! -f "$bundle/commit" ] || stamp=$(cat "$bundle/commit")
     cmake --preset cuda -DCMAKE_PREFIX_PATH="$prefix_root" -DCMAKE_POLICY_VERSION_MINIMUM=3.5 \
-      -DCMAKE_CXX_COMPILER="$(scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper" \
+      -DSEGFORCE_GIT_COMMIT_OVERRIDE="$stamp" -DCMAKE_CXX_COMPILER="$(scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper" \
       -DGTest_DIR="$prefix_root/lib/x86_64-linux-gnu/cmake/GTest"
     cmake --build build/cuda -j "$SEGFORCE_JOBS"
     ;;
