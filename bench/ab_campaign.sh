@@ -15,7 +15,8 @@ base=${SEGFORCE_AB_BASE:-/tmp/segforce-base}
 mkdir -p "$out" "$base"
 tar -xzf "$tarball" -C "$base"
 prefix_root=${SEGFORCE_CACHE:-$HOME/.cache/segforce}/bundle-root/usr
-# git archive puts the commit in the tarball's header; the base build is stamped with it.
+# git archive puts the commit in the tarball's header; the base build is stamped with it (where
+# the machine has git: the H100 of 2026-12-22 had none, and the base printed "unknown").
 base_commit=$(gzip -dc "$tarball" | git get-tar-commit-id 2>/dev/null | cut -c1-12)
 (cd "$base" && cmake --preset cuda -DCMAKE_PREFIX_PATH="$prefix_root" -DCMAKE_POLICY_VERSION_MINIMUM=3.5 \
   -DSEGFORCE_GIT_COMMIT_OVERRIDE="$base_commit" \

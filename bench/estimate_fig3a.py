@@ -4,7 +4,9 @@ batch throughputs (bench/RESULTS.md, "The whole Fig. 3a campaign at production l
 
   segforce campaign cases/paper/fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > prod.txt
   segforce campaign bench/campaign_fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > bench.txt
-  python3 bench/estimate_fig3a.py prod.txt bench.txt
+  python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES]
+
+RATES names a set of measured rates below (default: the newest, h100-ecc11d6).
 
 Spheres per member: the bench's phase-B sphere count of its 148-member batch (1 972 236) per d^2 of
 box area, times the member's box area (the boxes are the production ones); phase A likewise from
@@ -17,16 +19,30 @@ slower: an underestimate there). RATES holds the measured particle-steps per sec
 import re
 import sys
 
-# H200, commit 697ef5e (sheared frame), bench/results/h200-697ef5e: campaign-frame.log and
-# campaign-fig2c-frame.log. Keys: (lid speed m/s, dt s) of a production batch.
-RATES = {
-    (1.5, 1.776e-05): (5.63e8, 1.14e9),   # the 148-member batch
-    (3.0, 1.776e-05): (3.23e8, 2.98e8),
-    (6.0, 1.776e-05): (3.16e8, 2.90e8),
-    (1.5, 1.256e-05): (3.67e8, 5.29e8),   # fig2c, rho = 1250
-    (1.5, 2.512e-05): (2.89e8, 4.58e8),   # rho = 5000
-    (1.5, 1.123e-05): (3.91e8, 3.47e8),   # rho = 1000
+# Keys: (lid speed m/s, dt s) of a production batch; values: (phase A, phase B) particle-steps/s.
+RATE_SETS = {
+    # H200, commit 697ef5e (sheared frame), bench/results/h200-697ef5e: campaign-frame.log and
+    # campaign-fig2c-frame.log.
+    'h200-697ef5e': {
+        (1.5, 1.776e-05): (5.63e8, 1.14e9),   # the 148-member batch
+        (3.0, 1.776e-05): (3.23e8, 2.98e8),
+        (6.0, 1.776e-05): (3.16e8, 2.90e8),
+        (1.5, 1.256e-05): (3.67e8, 5.29e8),   # fig2c, rho = 1250
+        (1.5, 2.512e-05): (2.89e8, 4.58e8),   # rho = 5000
+        (1.5, 1.123e-05): (3.91e8, 3.47e8),   # rho = 1000
+    },
+    # H100, commit ecc11d6 (intruder rows by teams), bench/results/h100-ecc11d6: fig3a-b.log and
+    # fig2c-b.log.
+    'h100-ecc11d6': {
+        (1.5, 1.776e-05): (5.09e8, 1.11e9),
+        (3.0, 1.776e-05): (3.26e8, 3.95e8),
+        (6.0, 1.776e-05): (3.25e8, 3.65e8),
+        (1.5, 1.256e-05): (3.50e8, 6.27e8),
+        (1.5, 2.512e-05): (2.63e8, 5.59e8),
+        (1.5, 1.123e-05): (3.61e8, 4.36e8),
+    },
 }
+RATES = RATE_SETS['h100-ecc11d6']
 STOP = {0.5: 30, 0.75: 30, 1: 30, 1.25: 30, 1.5: 30, 2: 30, 2.5: 30, 3: 30, 4: 30, 5: 22.5, 6: 12.6, 8: 5}
 
 
@@ -68,6 +84,8 @@ def main(prod_path, bench_path):
 
 
 if __name__ == '__main__':
-    if len(sys.argv) != 3:
-        sys.exit(__doc__)
+    if len(sys.argv) not in (3, 4) or (len(sys.argv) == 4 and sys.argv[3] not in RATE_SETS):
+        sys.exit(__doc__ + '\nrate sets: ' + ', '.join(RATE_SETS))
+    if len(sys.argv) == 4:
+        RATES = RATE_SETS[sys.argv[3]]
     main(sys.argv[1], sys.argv[2])
