@@ -502,6 +502,26 @@ EngineState systems_of(const EngineState& st, const std::vector<index_t>& keep) 
   return out;
 }
 
+void Engine::saved_springs(std::vector<gid_t>& pairs, std::vector<double>& springs) const {
+  pairs.clear();
+  springs.clear();
+  const auto map = to_host(index_of_gid_);
+  const auto gid = to_host(state_.gid);
+  const auto offset = to_host(list_.offset);
+  const auto idx = to_host(list_.idx);
+  sync_springs();
+  const auto xi = to_host(list_.xi);
+  for (index_t g = 0; g < state_.size(); ++g) {
+    const index_t i = map(g);
+    for (slot_t k = offset(i); k < offset(i + 1); ++k) {
+      if (is_positive_zero(load(xi, k))) continue;
+      pairs.push_back(g);
+      pairs.push_back(gid(idx(k)));
+      for (int a = 0; a < 3; ++a) springs.push_back(xi(k, a));
+    }
+  }
+}
+
 EngineState Engine::save() const {
   EngineState st;
   st.step = step_;
@@ -520,20 +540,7 @@ EngineState Engine::save() const {
   gather1(to_host(state_.mobility), map, st.mobility);
   gather1(to_host(state_.flags), map, st.flags);
   gather1(to_host(state_.system), map, st.system);
-  const auto gid = to_host(state_.gid);
-  const auto offset = to_host(list_.offset);
-  const auto idx = to_host(list_.idx);
-  sync_springs();
-  const auto xi = to_host(list_.xi);
-  for (index_t g = 0; g < state_.size(); ++g) {
-    const index_t i = map(g);
-    for (slot_t k = offset(i); k < offset(i + 1); ++k) {
-      if (is_positive_zero(load(xi, k))) continue;
-      st.spring_pairs.push_back(g);
-      st.spring_pairs.push_back(gid(idx(k)));
-      for (int a = 0; a < 3; ++a) st.springs.push_back(xi(k, a));
-    }
-  }
+  saved_springs(st.spring_pairs, st.springs);
   st.controls = controls_host_;
   {
     const auto fr = to_host(frames_);
@@ -644,9 +651,11 @@ void Engine::restore(const EngineState& st) {
     Kokkos::deep_copy(frames_, fr);
   }
   // Every saved spring must have found its slot again (it does when x_build is the state's own).
-  const EngineState check = save();
-  if (check.spring_pairs != st.spring_pairs ||
-      (!st.springs.empty() && std::memcmp(check.springs.data(), st.springs.data(), st.springs.size() * sizeof(double)) != 0)) {
+  std::vector<gid_t> check_pairs;
+  std::vector<double> check_springs;
+  saved_springs(check_pairs, check_springs);
+  if (check_pairs != st.spring_pairs || check_springs.size() != st.springs.size() ||
+      (!st.springs.empty() && std::memcmp(check_springs.data(), st.springs.data(), st.springs.size() * sizeof(double)) != 0)) {
     restore(before);  // this engine's own state: its springs match its list
     refuse("the saved springs do not match the neighbour list rebuilt from the saved rebuild positions");
   }

@@ -166,6 +166,8 @@ class Engine {
 
  private:
   void rebuild();
+  // The contact history as save() writes it (EngineState::spring_pairs and springs).
+  void saved_springs(std::vector<gid_t>& pairs, std::vector<double>& springs) const;
 
   EngineConfig config_;
   ForceParams force_params_;

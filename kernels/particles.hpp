@@ -98,14 +98,17 @@ struct BoxImage {
 // Back into [lo, lo + len). A particle inside the box (every one but the few that crossed a face
 // this step) takes no division: lo + (x - lo), the bits the general case gives it too, except
 // within an ulp of the upper face, where s / len rounds up to 1 and the general case would put
-// the particle just below lo.
+// the particle just below lo. Rounding at the ends is folded back in: s / len rounding up to a
+// whole number leaves s just below 0, and lo + s can round up to lo + len, whose image is lo.
 KOKKOS_INLINE_FUNCTION double wrap(double x, double lo, double len) {
   double s = x - lo;
   if (s < 0 || s >= len) {
     s -= len * math::floor(s / len);
     if (s >= len) s -= len;  // floor rounding at the upper edge
+    if (s < 0) s += len;     // and at a whole number of boxes
   }
-  return lo + s;
+  const double w = lo + s;
+  return w < lo + len ? w : lo;
 }
 
 }  // namespace segforce

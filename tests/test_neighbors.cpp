@@ -470,41 +470,51 @@ TEST(NeighborSkin, TrajectoryBitwiseIndependentOfSkin) {
   EXPECT_GT(a.rebuild_count(), b.rebuild_count() + 2) << "the skins should give different rebuild schedules";
 }
 
+// wrap (kernels/particles.hpp): every position comes back into [lo, lo + len), shifted by a whole
+// number of box lengths (reference: the definition of the periodic image), and a position inside
+// the box keeps the bits of the general formula lo + (s - len floor(s / len)), s = x - lo, which
+// the short path skips (reference: that formula, written out here). Boxes: three, two of them
+// with the rounding cases at the faces (lo + s rounding up to the upper face; s / len rounding up
+// to a whole number); positions inside, just past either face, many boxes away, the faces
+// themselves and one ulp either side of them.
+TEST(Wrap, BringsEveryPositionIntoTheBoxByWholeBoxLengths) {
+  struct Box {
+    double lo, len;
+  };
+  const Box boxes[] = {{-0.0513, 0.1031}, {-0.4990302968831145, 1.5663834508269392},
+                       {0.0023987616094766494, 0.07870640200116975}};
+  std::mt19937_64 rng(11);
+  int inside = 0, crossed = 0;
+  for (const Box& b : boxes) {
+    const double lo = b.lo, len = b.len, hi = lo + len;
+    std::vector<double> xs;
+    for (int k = 0; k < 40000; ++k) xs.push_back(lo + len * (7.0 * std::generate_canonical<double, 64>(rng) - 3.0));
+    for (double e : {lo, hi, lo + 2 * len, lo + 3 * len, lo - len, 0.0, -0.0})
+      for (double x : {e, std::nextafter(e, -1e9), std::nextafter(e, 1e9)}) xs.push_back(x);
+    for (const double x : xs) {
+      const double w = wrap(x, lo, len);
+      ASSERT_GE(w, lo) << "x = " << x << ", box " << lo << " + " << len;
+      ASSERT_LT(w, hi) << "x = " << x << ", box " << lo << " + " << len;
+      const double k = (x - w) / len;
+      ASSERT_NEAR(k, std::round(k), 1e-9) << "not a whole number of boxes, x = " << x;
+      double s = x - lo;
+      s -= len * std::floor(s / len);
+      if (x >= lo && x < hi && s >= 0 && s < len && lo + s < hi) {
+        ++inside;
+        ASSERT_EQ(bits(w), bits(lo + s)) << "an inside position moved, x = " << x;
+      } else {
+        ++crossed;
+      }
+    }
+  }
+  EXPECT_GT(inside, 15000);
+  EXPECT_GT(crossed, 60000);
+}
+
 // Reference: the definition of the minimum image, d' = d - k len with k an integer and
 // |d'| <= len/2, for differences of two positions inside the box (what the hot loops feed
 // BoxImage); plus exact oddness, image(-d) == -image(d) bit for bit, which the two sides of a
 // pair rely on, and agreement with the general minimum_image (nearbyint) away from |d| = len/2.
-// wrap (kernels/particles.hpp): every position comes back into [lo, lo + len), shifted by a whole
-// number of box lengths (reference: the definition of the periodic image), and a position inside
-// the box keeps the bits lo + (x - lo) (the short path takes no division; the general path gives
-// the same bits there). Positions: inside, just past either face, many boxes away, the faces
-// themselves and one ulp either side of them.
-TEST(Wrap, BringsEveryPositionIntoTheBoxByWholeBoxLengths) {
-  const double lo = -0.0513, len = 0.1031, hi = lo + len;
-  std::mt19937_64 rng(11);
-  std::vector<double> xs;
-  for (int k = 0; k < 100000; ++k) xs.push_back(lo + len * (7.0 * std::generate_canonical<double, 64>(rng) - 3.0));
-  for (double e : {lo, hi, std::nextafter(lo, -1.0), std::nextafter(lo, 1.0), std::nextafter(hi, -1.0),
-                   std::nextafter(hi, 1.0), lo + 2 * len, lo - len, 0.0, -0.0})
-    xs.push_back(e);
-  int inside = 0, crossed = 0;
-  for (const double x : xs) {
-    const double w = wrap(x, lo, len);
-    ASSERT_GE(w, lo) << "x = " << x;
-    ASSERT_LT(w, hi) << "x = " << x;
-    const double k = (x - w) / len;
-    ASSERT_NEAR(k, std::round(k), 1e-9) << "not a whole number of boxes, x = " << x;
-    if (x >= lo && x < hi && x - lo < len && std::nextafter(x - lo, 2 * len) < len) {
-      ++inside;
-      ASSERT_EQ(bits(w), bits(lo + (x - lo))) << "an inside position moved, x = " << x;
-    } else {
-      ++crossed;
-    }
-  }
-  EXPECT_GT(inside, 10000);
-  EXPECT_GT(crossed, 50000);
-}
-
 TEST(BoxImage, ExactlyOddNearestImageOfInBoxDifferences) {
   SystemGeometry g;
   g.lo[0] = -0.0513;
