@@ -498,7 +498,7 @@ int main(int argc, char** argv) {
   double dt = 1e-5, skin = 0, gap = 0.02, boost = 2, settle_friction = 0.0, settle_restitution = 0.1,
          rest_speed = 0.005, settle_dt = 2e-5, drag_tau = 2e-3;
   int layers = 32;
-  bool small = false, no_phases = false;
+  bool small = false, no_phases = false, unsynchronised = false;
   std::string json_path, data_path, read_path;
   app.add_option("--n", n_d, "mobile particles per system (a floor of frozen spheres is added)")->capture_default_str();
   app.add_option("--steps", steps, "timed steps")->capture_default_str();
@@ -530,6 +530,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"auto", "gather", "pair-once"}))
       ->capture_default_str();
   app.add_flag("--no-phases", no_phases, "skip the second, phase-timed pass");
+  app.add_flag("--unsynchronised", unsynchronised,
+               "the velocity split of LIGGGHTS (the normal at t + dt), not the synchronised one of Vyas et al. "
+               "(segforce's default; one square root and one division more per touching pair)");
   bool copy_bandwidth = false;
   app.add_flag("--copy-bandwidth", copy_bandwidth, "only measure the device's copy bandwidth (1 GiB deep_copy)");
   app.add_flag("--small", small, "tiny run for ctest (n 500 in 10 layers, 40 steps)");
@@ -609,6 +612,7 @@ int main(int argc, char** argv) {
     cfg.force_scheme = scheme == "gather" ? ForceScheme::gather
                        : scheme == "pair-once" ? ForceScheme::pair_once
                                                : ForceScheme::automatic;
+    cfg.synchronised = !unsynchronised;
     const auto t_setup = Clock::now();
 
     std::printf("segforce_bench  commit %s  version %s  backend %s\n", kGitCommit, kVersion, kBackend);
@@ -622,8 +626,9 @@ int main(int argc, char** argv) {
     else
       std::printf(" (from %s)\n", read_path.c_str());
     std::printf("force scheme: %s\n", scheme.c_str());
-    std::printf("dt %.3g s  skin %.3g m%s\n", cfg.dt, cfg.skin > 0 ? cfg.skin : 0.1 * kD,
-                cfg.skin > 0 ? "" : " (engine default: 0.2 x median radius)");
+    std::printf("dt %.3g s  skin %.3g m%s  velocity split %s\n", cfg.dt, cfg.skin > 0 ? cfg.skin : 0.1 * kD,
+                cfg.skin > 0 ? "" : " (engine default: 0.2 x median radius)",
+                cfg.synchronised ? "synchronised (Vyas et al.)" : "unsynchronised (LIGGGHTS)");
 
     // Settling, in a separate engine with the settling material (frictionless and strongly
     // damped by default, which gives an isostatic packing of ~6 contacts per sphere):
@@ -777,6 +782,7 @@ int main(int argc, char** argv) {
       j["box_m"] = {info.L, info.L};
       j["dt_s"] = e.config().dt;
       j["force_scheme"] = e.pair_once() ? "pair-once" : "gather";
+      j["synchronised"] = e.config().synchronised;
       j["skin_m"] = e.config().skin;
       j["read_data"] = read_path;
       j["settle_steps"] = settle_steps;

@@ -4,18 +4,26 @@ batch throughputs (bench/RESULTS.md, "The whole Fig. 3a campaign at production l
 
   segforce campaign cases/paper/fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > prod.txt
   segforce campaign bench/campaign_fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > bench.txt
-  python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES]
+  python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES] [--split-dt]
 
-RATES names a set of measured rates below (default: the newest, h100-ecc11d6).
+RATES names a set of measured rates below (default: the newest, h100-ecc11d6). --split-dt plans
+each batch's members of different time steps as batches of their own (the plan of segforce
+before its per-system dt, 2026-12-22): both layouts from one dry run.
 
 Spheres per member: the bench's phase-B sphere count of its 148-member batch (1 972 236) per d^2 of
 box area, times the member's box area (the boxes are the production ones); phase A likewise from
-the bench's 590 177 bed spheres on its 35 beds. Phase A: 1 s loading + 2 s shear per bed. Phase B:
-0.5 s settle-in + the measurement, which stops at u(F)/F < 3 % or 30 s; the stop times per R are
-those of the estimate of 2026-12-18 (R <= 4: 30 s, 5: 22.5 s, 6: 12.6 s, 8: 5 s). Each member
-costs until its own end (repacks), at the rate of its whole batch (a shrinking batch's tail runs
-slower: an underestimate there). RATES holds the measured particle-steps per second (phase A, B).
+the bench's 590 177 bed spheres on its 35 beds. Phase A: 1 s loading + 2 s shear per bed, per
+phase-A group (the beds of one time step) at that group's measured rate. Phase B: 0.5 s settle-in +
+the measurement, which stops at u(F)/F < 3 % or 30 s; the stop times per R are those of the
+estimate of 2026-12-18 (R <= 4: 30 s, 5: 22.5 s, 6: 12.6 s, 8: 5 s); member k needs
+(0.5 + stop) / dt_k steps. The batch's engine is followed as its members end (a repack when the
+running spheres fall below 0.9 of the engine's, as segforce does), each stretch at the rate
+measured for a batch of about that many spheres (RATE_CURVE: log-log between the measured
+batches, flat beyond them; a fast lid's batch scaled by its measured rate over the curve's).
+Before 2026-12-22 every member was costed at its whole batch's rate, which leaves out the slower
+tail of a shrinking batch (1.34 h instead of 1.46 h for the layout of --split-dt).
 """
+import math
 import re
 import sys
 
@@ -43,49 +51,113 @@ RATE_SETS = {
     },
 }
 RATES = RATE_SETS['h100-ecc11d6']
+# Phase B rate (particle-steps/s) of a batch holding n spheres at lid 1.5 m/s, from the same calls:
+# the measured batches' (spheres, rate); the two 2.2e5 batches (rho = 1250, 5000) averaged.
+RATE_CURVES = {
+    'h200-697ef5e': [(1.1e5, 3.47e8), (2.2e5, 4.94e8), (1.97e6, 1.14e9)],
+    'h100-ecc11d6': [(1.1e5, 4.36e8), (2.2e5, 5.93e8), (1.97e6, 1.11e9)],
+}
+RATE_CURVE = RATE_CURVES['h100-ecc11d6']
 STOP = {0.5: 30, 0.75: 30, 1: 30, 1.25: 30, 1.5: 30, 2: 30, 2.5: 30, 3: 30, 4: 30, 5: 22.5, 6: 12.6, 8: 5}
+REPACK_BELOW = 0.9
 
 
 def parse(path):
     batches, cur = [], None
     for line in open(path):
-        m = re.match(r'batch \d+: \d+ members on (\d+) beds, ~\d+ spheres, dt = ([0-9.e+-]+) s, lid [0-9.]+-([0-9.]+)', line)
+        m = re.match(r'batch \d+: \d+ members on (\d+) beds, ~\d+ spheres, dt = ([0-9.e+-]+)(?: to [0-9.e+-]+)? s, '
+                     r'lid [0-9.]+-([0-9.]+)', line)
         if m:
             cur = dict(members=[], beds=int(m.group(1)), dt=float(m.group(2)), lid=float(m.group(3)))
             batches.append(cur)
             continue
-        m = re.match(r'\s+m\d+\S*\s+tethered R = ([0-9.]+),.*\s(\d+) x (\d+) x \d+ d\s*$', line)
+        m = re.match(r'\s+m\d+\S*\s+tethered R = ([0-9.]+),.*?(?:dt = ([0-9.e+-]+) s\s+)?(\d+) x (\d+) x \d+ d\s*$', line)
         if m and cur is not None:
-            cur['members'].append(dict(R=float(m.group(1)), area=int(m.group(2)) * int(m.group(3))))
+            dt = float(m.group(2)) if m.group(2) else cur['dt']
+            cur['members'].append(dict(R=float(m.group(1)), dt=dt, area=int(m.group(3)) * int(m.group(4))))
     return batches
 
 
-def bed_area(b):
-    areas = {m['area'] for m in b['members']}
-    return sum(areas) * b['beds'] / len(areas)  # the beds of a batch: its distinct boxes, scaled to their count
+def split_dt(batches):
+    out = []
+    for b in batches:
+        for dt in sorted({m['dt'] for m in b['members']}):
+            ms = [m for m in b['members'] if m['dt'] == dt]
+            out.append(dict(b, members=ms, dt=dt, beds=b['beds'] * len(ms) // len(b['members'])))
+    return out
 
 
-def main(prod_path, bench_path):
+def bed_area(members, beds):
+    # the beds of a batch or group: its distinct boxes, scaled to their count
+    areas = {m['area'] for m in members}
+    return sum(areas) * beds / len(areas)
+
+
+def rate_at(n):
+    pts = RATE_CURVE
+    if n <= pts[0][0]:
+        return pts[0][1]
+    for (n0, r0), (n1, r1) in zip(pts, pts[1:]):
+        if n <= n1:
+            f = math.log(n / n0) / math.log(n1 / n0)
+            return math.exp(math.log(r0) + f * math.log(r1 / r0))
+    return pts[-1][1]
+
+
+def tail_seconds(members, dens_b, lid_scale):
+    """Phase B wall time of one batch, followed as its members end (repacks as segforce does)."""
+    ends = sorted(((0.5 + STOP[m['R']]) / m['dt'], dens_b * m['area']) for m in members)
+    held = running = sum(n for _, n in ends)
+    t, step = 0.0, 0.0
+    for end, n in ends:
+        t += (end - step) * held / (rate_at(held) * lid_scale)
+        step = end
+        running -= n
+        if running < REPACK_BELOW * held:
+            held = running
+    return t
+
+
+def key_rate(lid, dt, phase):
+    key = min(RATES, key=lambda k: abs(k[0] - lid) / k[0] + abs(k[1] - dt) / k[1])
+    return RATES[key][phase]
+
+
+def main(prod_path, bench_path, split):
     big = parse(bench_path)[0]
     dens_b = 1972236 / sum(m['area'] for m in big['members'])
-    dens_a = 590177 / bed_area(big)
+    dens_a = 590177 / bed_area(big['members'], big['beds'])
+    batches = parse(prod_path)
+    if split:
+        batches = split_dt(batches)
     total_ps = total_h = 0.0
-    for b in parse(prod_path):
-        key = min(RATES, key=lambda k: abs(k[0] - b['lid']) / k[0] + abs(k[1] - b['dt']) / k[1])
-        ra, rb = RATES[key]
-        ps_a = dens_a * bed_area(b) * 3.0 / b['dt']
-        ps_b = sum(dens_b * m['area'] * (0.5 + STOP[m['R']]) / b['dt'] for m in b['members'])
-        h = (ps_a / ra + ps_b / rb) / 3600
+    for b in batches:
+        ps_a = h_a = 0.0
+        for dt in sorted({m['dt'] for m in b['members']}):  # the phase-A groups
+            ms = [m for m in b['members'] if m['dt'] == dt]
+            ps = dens_a * bed_area(ms, b['beds'] * len(ms) / len(b['members'])) * 3.0 / dt
+            ps_a += ps
+            h_a += ps / key_rate(b['lid'], dt, 0) / 3600
+        ps_b = sum(dens_b * m['area'] * (0.5 + STOP[m['R']]) / m['dt'] for m in b['members'])
+        # a fast lid's batch: the curve scaled by its key's rate over the curve's at that size
+        n0 = dens_b * sum(m['area'] for m in b['members'])
+        scale = key_rate(b['lid'], b['dt'], 1) / rate_at(n0) if b['lid'] > 1.5 * 1.01 else 1.0
+        h_b = tail_seconds(b['members'], dens_b, scale) / 3600
         total_ps += ps_a + ps_b
-        total_h += h
-        print(f"{len(b['members']):3d} members, lid {b['lid']} m/s, dt {b['dt']:.4g} s: "
-              f"phase A {ps_a:.2e}, B {ps_b:.2e} particle-steps, {h:.2f} GPU h")
+        total_h += h_a + h_b
+        dts = sorted({m['dt'] for m in b['members']})
+        print(f"{len(b['members']):3d} members, lid {b['lid']} m/s, dt {', '.join(f'{d:.4g}' for d in dts)} s: "
+              f"phase A {ps_a:.2e}, B {ps_b:.2e} particle-steps, {h_a + h_b:.2f} GPU h (A {h_a:.2f}, B {h_b:.2f})")
     print(f"all: {total_ps:.2e} particle-steps, {total_h:.2f} GPU h")
 
 
 if __name__ == '__main__':
-    if len(sys.argv) not in (3, 4) or (len(sys.argv) == 4 and sys.argv[3] not in RATE_SETS):
+    flags = [a for a in sys.argv[1:] if a.startswith('--')]
+    args = [a for a in sys.argv[1:] if not a.startswith('--')]
+    if len(args) not in (2, 3) or (len(args) == 3 and args[2] not in RATE_SETS) or \
+            any(f != '--split-dt' for f in flags):
         sys.exit(__doc__ + '\nrate sets: ' + ', '.join(RATE_SETS))
-    if len(sys.argv) == 4:
-        RATES = RATE_SETS[sys.argv[3]]
-    main(sys.argv[1], sys.argv[2])
+    if len(args) == 3:
+        RATES = RATE_SETS[args[2]]
+        RATE_CURVE = RATE_CURVES[args[2]]
+    main(args[0], args[1], '--split-dt' in flags)

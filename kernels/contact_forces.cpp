@@ -24,6 +24,7 @@ struct Side {
   std::uint8_t mob;
   int mat;
   index_t sys;
+  double dt;       // i's system's time step (both sides of a pair are of one system)
   BoxImage image;  // i's system's box
 };
 
@@ -35,12 +36,12 @@ struct PairLaw {
   IndexView sys;
   GeometryView geom;
   MaterialTable mats;
-  double dt;
 
   KOKKOS_INLINE_FUNCTION Side side(index_t i) const {
     const index_t s = sys(i);
-    return Side{load(x, i), load(v, i), load(w, i), radius(i), mass(i), mobility(i), material(i), s,
-                BoxImage(geom(s))};
+    const SystemGeometry& g = geom(s);
+    return Side{load(x, i), load(v, i), load(w, i), radius(i), mass(i), mobility(i), material(i), s, g.dt,
+                BoxImage(g)};
   }
   // The geometry of the pair: dx (minimum image) and rj, enough for the overlap test, so that
   // the slots that do not touch (about a third in a packing) load nothing else of j.
@@ -62,13 +63,13 @@ struct PairLaw {
     kin.wi = a.w;
     kin.wj = load(w, j);
     kin.meff = pair_mass(a.m, mass(j), a.mob, mob_j);
-    return hertz_mindlin_touching(mats.pair[a.mat][material(j)], kin, r2, spring, dt, sync_, advance_);
+    return hertz_mindlin_touching(mats.pair[a.mat][material(j)], kin, r2, spring, a.dt, sync_, advance_);
   }
 };
 
 // The gather scheme's kernel. Sync and Advance are template arguments (one instantiation per
 // combination, as ExaMiniMD's tags): their branches leave the slot loop and dt's factors stay
-// in registers.
+// in registers (dt is the row's system's, loaded once per row in Side).
 template <bool Sync, bool Advance>
 struct GatherForces {
   PairLaw law;
@@ -271,9 +272,9 @@ void springs_to_slots(const NeighborList& list, const PairBuffer& pairs) {
 
 bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
                     const GeometryView& geom, const ControlView& control, const ForceParams& params,
-                    bool advance_springs, const PairBuffer* pairs, double kick_dt) {
-  const PairLaw law{state.x,        state.v,      state.w, state.radius,     state.mass,
-                    state.material, state.mobility, state.system, geom, params.materials, params.dt};
+                    bool advance_springs, const PairBuffer* pairs, bool fuse_kick) {
+  const PairLaw law{state.x,        state.v,        state.w,      state.radius, state.mass,
+                    state.material, state.mobility, state.system, geom,         params.materials};
   auto x = state.x;
   auto v = state.v;
   auto f = state.f;
@@ -317,7 +318,7 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
   auto own = pairs->own;
   auto w = state.w;
   auto inertia = state.inertia;
-  const double half = 0.5 * kick_dt;
+  const bool fused = fuse_kick;
   // 2. every particle gathers in its slot order (the gather scheme's order): +F of its own
   // pairs, -F of its partners' (a + (-b) is a - b exactly), every slot (a pair apart adds +0.0).
   Kokkos::parallel_for(
@@ -338,9 +339,10 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
         store(f, i, force);
         store(t, i, torque);
         // No other particle's sum reads i's velocity: the pair pass before has read them all.
-        if (half > 0 && mobility(i) == MOBILE) half_kick(v, w, i, half, mass(i), inertia(i), force, torque);
+        if (fused && mobility(i) == MOBILE)
+          half_kick(v, w, i, 0.5 * geom(sys(i)).dt, mass(i), inertia(i), force, torque);
       });
-  return half > 0;
+  return fused;
 }
 
 }  // namespace segforce

@@ -66,22 +66,23 @@ struct PairBuffer {
 void springs_to_rows(const NeighborList& list, const PairBuffer& pairs);
 void springs_to_slots(const NeighborList& list, const PairBuffer& pairs);
 
+// The time step is not here: each system has its own (SystemGeometry::dt), which the law's
+// synchronised split and spring advance use for the particles of that system.
 struct ForceParams {
   MaterialTable materials;
-  double dt = 0;
   bool synchronised = true;
 };
 
 // `pairs` null: the gather scheme; else the pair-once scheme (needs build_pair_links, a buffer for
 // list.slots / 2 pairs whose springs springs_to_rows has filled; it reads and advances the
-// springs there and leaves list.xi as it was). With `kick_dt` > 0 the pair-once scheme also does
-// the second half kick of a step of kick_dt (kernels/integrate.hpp) in its gather pass, each
-// particle's as soon as its force is summed; the gather scheme cannot (its kernel reads the
+// springs there and leaves list.xi as it was). With `fuse_kick` the pair-once scheme also does
+// the second half kick (kernels/integrate.hpp, each particle's system's dt) in its gather pass,
+// each particle's as soon as its force is summed; the gather scheme cannot (its kernel reads the
 // partners' velocities). Returns whether it kicked. `bins` names the large particles (those
 // of the last sort_by_cell), whose rows the gather scheme sums with a team each.
 bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
                     const GeometryView& geom, const ControlView& control, const ForceParams& params,
-                    bool advance_springs = true, const PairBuffer* pairs = nullptr, double kick_dt = 0);
+                    bool advance_springs = true, const PairBuffer* pairs = nullptr, bool fuse_kick = false);
 
 // Reduced mass of a pair: the mobile particle's mass against a frozen or rigid partner.
 KOKKOS_INLINE_FUNCTION double pair_mass(double mi, double mj, std::uint8_t mob_i, std::uint8_t mob_j) {

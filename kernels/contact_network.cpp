@@ -14,7 +14,6 @@ struct ContactScan {
   Vec3View hist;
   GeometryView geom;
   MaterialTable mats;
-  double dt;
 
   template <class F>
   KOKKOS_INLINE_FUNCTION void operator()(index_t i, F&& visit) const {
@@ -32,7 +31,7 @@ struct ContactScan {
       kin.rj = radius(j);
       kin.meff = pair_mass(mass(i), mass(j), mobility(i), mobility(j));
       Vec3 spring = load(hist, k);
-      const PairForce pf = hertz_mindlin(mats.pair[material(i)][material(j)], kin, spring, dt, false, false);
+      const PairForce pf = hertz_mindlin(mats.pair[material(i)][material(j)], kin, spring, g.dt, false, false);
       if (pf.touching) visit(k, pf);
     }
   }
@@ -45,7 +44,7 @@ ContactNetwork contact_network(const ParticleState& state, const NeighborList& l
   const index_t n = state.size();
   const ContactScan each_contact{state.x,        state.v,        state.w,      state.radius, state.mass,
                                  state.material, state.mobility, state.system, list.idx,     list.offset,
-                                 list.xi,        geom,           params.materials, params.dt};
+                                 list.xi,        geom,           params.materials};
   auto gid = state.gid;
   auto idx = list.idx;
   auto map = index_of_gid;

@@ -49,7 +49,6 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   if (systems.empty()) throw std::invalid_argument("Engine: at least one system is needed");
   if (!(config_.dt > 0) || !std::isfinite(config_.dt)) throw std::invalid_argument("Engine: dt must be > 0");
   force_params_.materials = materials;
-  force_params_.dt = config_.dt;
   force_params_.synchronised = config_.synchronised;
   const ForceScheme scheme =
       config_.force_scheme == ForceScheme::automatic ? default_force_scheme() : config_.force_scheme;
@@ -91,6 +90,9 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
       frames[s].rigid_gid = config_.sheared_frame && rg0 >= 0 ? rg0 : -1;
     }
     SystemGeometry g;
+    g.dt = sp.dt > 0 ? sp.dt : config_.dt;
+    if (!(sp.dt >= 0) || !std::isfinite(sp.dt))
+      throw std::invalid_argument("Engine: system " + std::to_string(s) + ": dt must be > 0 (or 0: the engine's)");
     for (int a = 0; a < 3; ++a) {
       g.lo[a] = sp.lo[a];
       g.len[a] = sp.len[a];
@@ -252,12 +254,12 @@ void Engine::reset_frames() {
 }
 
 void Engine::step() {
-  const double dt = config_.dt;
-  const double worst = kick_drift(state_, geom_, control_, dt, bins_.x_build, frames_, frame_read_);
+  const double worst = kick_drift(state_, geom_, control_, bins_.x_build, frames_, frame_read_);
   frame_read_ ^= 1;
   if (worst > config_.skin) rebuild();
-  if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(), dt))
-    kick(state_, dt);
+  if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(),
+                      /*fuse_kick=*/true))
+    kick(state_, geom_);
   if (pair_once_) springs_in_slots_ = false;
   ++step_;
 }

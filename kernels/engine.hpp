@@ -16,7 +16,7 @@
 namespace segforce {
 
 struct EngineConfig {
-  double dt = 1e-5;          // s
+  double dt = 1e-5;          // s; the time step of every system whose SystemSpec::dt is 0
   double skin = 0;           // m; 0 picks 0.2 x the median radius of system 0
   bool synchronised = true;  // Vyas et al. 2025 velocity split (see hertz_mindlin.hpp)
   double large_ratio = 1.6;  // a particle is "large" above large_ratio x its system's median radius
@@ -43,6 +43,10 @@ struct ParticleSpec {
 struct SystemSpec {
   double lo[3] = {0, 0, 0};   // box origin; z: bottom of the cell grid
   double len[3] = {1, 1, 1};  // periodic lengths in x, y; height of the cell grid in z
+  // s; 0: EngineConfig::dt. Systems of one engine may step with different time steps: each step
+  // advances every system by its own dt, so that system s is at time step_count() dt_s, and its
+  // trajectory is bitwise the one it has alone.
+  double dt = 0;
   SystemControl control;
   std::vector<ParticleSpec> particles;
 };
@@ -161,7 +165,11 @@ class Engine {
   const EngineConfig& config() const { return config_; }
   long step_count() const { return step_; }
   long rebuild_count() const { return rebuilds_; }
-  double time() const { return step_ * config_.dt; }
+  // System s's time step and time (step_count() of its time steps), s.
+  double dt(index_t s) const { return geom_host_[s].dt; }
+  double time(index_t s) const { return step_ * geom_host_[s].dt; }
+  // System 0's time: every system's where they share one dt.
+  double time() const { return time(0); }
   std::size_t device_bytes() const;
 
  private:

@@ -2,7 +2,7 @@
 
 namespace segforce {
 
-double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control, double dt,
+double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control,
                   const Vec3View& x_build, const DriftFrameView& frames, int parity) {
   auto x = state.x;
   auto v = state.v;
@@ -14,7 +14,6 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
   auto mobility = state.mobility;
   auto sys = state.system;
   auto x0 = x_build;
-  const double half = 0.5 * dt;
   const int read = parity & 1;
   double result = 0;
   Kokkos::parallel_reduce(
@@ -23,6 +22,8 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
         const std::uint8_t mob = mobility(i);
         const index_t s = sys(i);
         const SystemControl& c = control(s);
+        const SystemGeometry& g = geom(s);
+        const double dt = g.dt, half = 0.5 * dt;
         if (mob == MOBILE) {
           const double inv_m = 1.0 / mass(i);
           const double inv_i = 1.0 / inertia(i);
@@ -36,7 +37,6 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
             w(i, a) = 0.0;
           }
         }
-        const SystemGeometry& g = geom(s);
         if (mob != FROZEN) {  // frozen particles never move
           for (int a = 0; a < 3; ++a) x(i, a) += dt * v(i, a);
           x(i, 0) = wrap(x(i, 0), g.lo[0], g.len[0]);
@@ -69,7 +69,7 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
   return result;
 }
 
-void kick(const ParticleState& state, double dt) {
+void kick(const ParticleState& state, const GeometryView& geom) {
   auto v = state.v;
   auto w = state.w;
   auto f = state.f;
@@ -77,11 +77,11 @@ void kick(const ParticleState& state, double dt) {
   auto mass = state.mass;
   auto inertia = state.inertia;
   auto mobility = state.mobility;
-  const double half = 0.5 * dt;
+  auto sys = state.system;
   Kokkos::parallel_for(
       "segforce::kick", Kokkos::RangePolicy<ExecSpace>(0, state.size()), KOKKOS_LAMBDA(index_t i) {
         if (mobility(i) != MOBILE) return;
-        half_kick(v, w, i, half, mass(i), inertia(i), load(f, i), load(t, i));
+        half_kick(v, w, i, 0.5 * geom(sys(i)).dt, mass(i), inertia(i), load(f, i), load(t, i));
       });
 }
 

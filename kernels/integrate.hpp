@@ -31,15 +31,16 @@ struct DriftFrame {
 };
 using DriftFrameView = Kokkos::View<DriftFrame*, MemSpace>;
 
-// v += dt/2 a, w += dt/2 alpha, x += dt v (then wrap into the periodic box). Returns the largest
-// over the particles of 2 |rho_i| + |b| reach of their system (DriftFrame): the engine rebuilds
-// when it exceeds the skin. `parity` selects the frames' shift read (D before this step); the
-// first particle of each system writes D + dt v_rigid into the other one.
-double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control, double dt,
+// v += dt/2 a, w += dt/2 alpha, x += dt v (then wrap into the periodic box), dt each particle's
+// system's (SystemGeometry::dt). Returns the largest over the particles of 2 |rho_i| + |b| reach
+// of their system (DriftFrame): the engine rebuilds when it exceeds the skin. `parity` selects
+// the frames' shift read (D before this step); the first particle of each system writes
+// D + dt v_rigid into the other one.
+double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control,
                   const Vec3View& x_build, const DriftFrameView& frames, int parity);
 
-// v += dt/2 a, w += dt/2 alpha with the new forces.
-void kick(const ParticleState& state, double dt);
+// v += dt/2 a, w += dt/2 alpha with the new forces, dt each particle's system's.
+void kick(const ParticleState& state, const GeometryView& geom);
 
 // The second half kick of one mobile particle from its new force and torque: the arithmetic of
 // kick(), shared with the pair-once gather, which kicks each particle as soon as its force is

@@ -18,7 +18,6 @@ void accumulate_profiles(const ParticleState& state, const NeighborList& list, c
   auto idx = list.idx;
   auto hist = list.xi;
   const MaterialTable mats = params.materials;
-  const double dt = params.dt;
   const bool sync = params.synchronised;
   const int nslab = static_cast<int>(acc.extent(1));
   auto map = index_of_gid;
@@ -81,7 +80,7 @@ void accumulate_profiles(const ParticleState& state, const NeighborList& list, c
             kin.rj = radius(j);
             kin.meff = pair_mass(m, mass(j), MOBILE, mobility(j));
             Vec3 spring = load(hist, q);
-            const PairForce pf = hertz_mindlin(mats.pair[material(i)][material(j)], kin, spring, dt, sync, false);
+            const PairForce pf = hertz_mindlin(mats.pair[material(i)][material(j)], kin, spring, g.dt, sync, false);
             if (!pf.touching) continue;
             vir[0] += 0.5 * kin.dx.x * pf.force.x;
             vir[1] += 0.5 * kin.dx.y * pf.force.y;

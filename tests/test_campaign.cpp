@@ -425,6 +425,64 @@ TEST(CampaignRun, ShardUnionRunOneByOneEqualsBatchedCampaign) {
   EXPECT_THROW(segforce::merge_results_tables({t1s, other}), std::invalid_argument);
 }
 
+// Members on beds of other densities have other time steps (dt is a fraction of the Rayleigh
+// time, which grows with sqrt(rho)). They share one batch: phase A shears their beds in one engine
+// per time step, phase B measures them all in one engine, each system with its own dt.
+// Reference: the same members run one by one (a batch each, whose one engine has that member's
+// dt): the same table bit for bit (but for the batch bookkeeping and the profile-derived phi).
+TEST(CampaignRun, MembersOfOtherBedDensitiesShareOneBatchAndGiveTheirOwnResults) {
+  const auto text = [](const fs::path& dir) {
+    return "[campaign]\nname = \"rho\"\noutput = \"" + (dir / "table.h5").string() +
+           "\"\n[[sweep]]\nR = [2]\nrho = [1250, 5000]\n" + std::string(kTinyBase);
+  };
+  const fs::path together = fresh_dir("rho_together"), apart = fresh_dir("rho_apart");
+  const Campaign ct = write_and_read(together, text(together));
+  const Campaign ca = write_and_read(apart, text(apart));
+  ASSERT_EQ(ct.members.size(), 2u);
+  segforce::CampaignOptions o;
+  o.max_members = 16;
+  o.progress = false;
+  {
+    o.dry_run = true;
+    std::FILE* f = std::tmpfile();
+    o.log = f;
+    EXPECT_EQ(segforce::run_campaign(ct, o).batches, 1u);
+    std::rewind(f);
+    std::string log;
+    char buf[512];
+    while (std::fgets(buf, sizeof buf, f)) log += buf;
+    std::fclose(f);
+    EXPECT_EQ(occurrences(log, "batch 1: 2 members on 2 beds"), 1u) << log;
+    const std::size_t at = log.find("batch 1:");
+    ASSERT_NE(at, std::string::npos) << log;
+    const std::string line = log.substr(at, log.find('\n', at) - at);
+    EXPECT_NE(line.find(" to "), std::string::npos) << line;  // dt = lo to hi s
+    EXPECT_EQ(occurrences(log, "phase A group 2: 1 beds"), 1u) << log;
+    o.dry_run = false;
+  }
+  std::FILE* f = std::tmpfile();
+  o.log = f;
+  const segforce::CampaignRun a = segforce::run_campaign(ct, o);
+  std::rewind(f);
+  std::string log;
+  char buf[512];
+  while (std::fgets(buf, sizeof buf, f)) log += buf;
+  std::fclose(f);
+  EXPECT_EQ(a.batches, 1u) << log;
+  EXPECT_EQ(a.ran, 2u) << log;
+  EXPECT_EQ(a.failed, 0u) << log;
+  EXPECT_EQ(occurrences(log, "phase A (beds, no intruder): group "), 2u) << log;
+  EXPECT_EQ(occurrences(log, "phase B (intruders): 2 systems"), 1u) << log;
+  const segforce::CampaignRun b = run(ca, 1);
+  EXPECT_EQ(b.batches, 2u);
+  const ResultsTable ta = segforce::read_results_table(a.table_path);
+  const ResultsTable tb = segforce::read_results_table(b.table_path);
+  ASSERT_EQ(ta.count(segforce::kMemberFinished), 2u);
+  EXPECT_NE(ta.at(0, "dt"), ta.at(1, "dt"));
+  EXPECT_EQ(ta.at(0, "batch_members"), 2);
+  expect_same_results(ta, tb, "one batch vs one by one");
+}
+
 // Interrupted with SIGKILL after its first member is written, a campaign run member by member
 // resumes: the finished member is read, not run again (its file is untouched), the others are run,
 // and a stale .part left by the interruption is replaced.

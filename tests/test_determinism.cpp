@@ -169,6 +169,91 @@ void expect_same_diagnostics(const Diagnostics& a, const Diagnostics& b, const s
   EXPECT_EQ(bits(a.nonfinite_gid), bits(b.nonfinite_gid)) << what;
 }
 
+// System A with a tethered, stabilised sphere and a rigid lid of 25 spheres moving sideways and
+// down (the lid's frame of the rebuild test, kernels/integrate.hpp).
+SystemSpec lidded_pile_system() {
+  SystemSpec p = pile_system();
+  p.control.stab_inv_tau = 1 / 0.02;
+  p.control.stab_gammadot = 10;
+  p.control.tether_k = 50;
+  p.control.tether_z0 = 2.5 * 0.005;
+  p.particles[40].flags = FLAG_TETHERED;
+  p.control.rigid_velocity[0] = 0.05;
+  p.control.rigid_velocity[2] = -0.02;
+  for (int i = 0; i < 5; ++i)
+    for (int j = 0; j < 5; ++j)
+      p.particles.push_back(
+          sphere(Vec3(p.lo[0] + (i + 0.6) * 1.15 * 0.005, p.lo[1] + (j + 0.6) * 1.15 * 0.005, 4.6 * 0.005), Vec3(),
+                 0.0025, 2500, RIGID));
+  return p;
+}
+
+// Each system's stress and momentum profile in 6 slabs of its box (the virial reads the
+// tangential force of both sides of every contact, and the law's synchronised split uses dt).
+std::vector<double> slab_profiles(const Engine& e) {
+  const index_t S = e.nsystems();
+  constexpr int nslab = 6;
+  Kokkos::View<ProfileSpec*, MemSpace> spec("spec", S);
+  auto h = Kokkos::create_mirror_view(spec);
+  for (index_t s = 0; s < S; ++s) h(s) = ProfileSpec{e.geometry(s).lo[2], e.geometry(s).len[2] / nslab};
+  Kokkos::deep_copy(spec, h);
+  ProfileView acc("acc", S, nslab, profile::NCOL), scratch;
+  e.accumulate_profiles(spec, acc, scratch);
+  auto out = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), acc);
+  return std::vector<double>(out.data(), out.data() + out.span());
+}
+
+// Systems of different time steps in one engine (SystemSpec::dt), with both force schemes.
+// Reference: each system run alone in an engine whose one time step is that system's
+// (EngineConfig::dt). Every kernel that uses dt (the kicks and the drift, the rigid lid's frame
+// shift, the law's synchronised split and spring advance, the pair-once fused kick, the
+// profiles' virial) must take the particle's own system's: one that took another system's
+// changes that system's trajectory at its first step. Each system's clock is its own.
+TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
+  std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), gas_system()};
+  const double dts[3] = {1e-5, 0.7e-5, 1.3e-5};
+  const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
+  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once}) {
+    SCOPED_TRACE(scheme == ForceScheme::gather ? "gather" : "pair-once");
+    EngineConfig cfg;
+    cfg.dt = 1e-3;  // used by no system of the batch (each has its own)
+    cfg.skin = 2e-4;
+    cfg.force_scheme = scheme;
+    std::vector<SystemSpec> own = specs;
+    for (int s = 0; s < 3; ++s) own[s].dt = dts[s];
+    Engine batch(cfg, mats, own);
+    std::vector<Engine> alone;
+    alone.reserve(3);
+    for (int s = 0; s < 3; ++s) {
+      EngineConfig c1 = cfg;
+      c1.dt = dts[s];
+      alone.emplace_back(c1, mats, std::vector<SystemSpec>{specs[s]});
+    }
+    for (int chunk = 1; chunk <= 3; ++chunk) {
+      batch.run(250);
+      for (Engine& e : alone) e.run(250);
+      const std::vector<Diagnostics> db = batch.diagnostics();
+      const std::vector<double> pb = slab_profiles(batch);
+      for (index_t s = 0; s < 3; ++s) {
+        const std::string what = "system " + std::to_string(s) + " step " + std::to_string(batch.step_count());
+        EXPECT_EQ(batch.dt(s), dts[s]);
+        EXPECT_EQ(bits(batch.time(s)), bits(alone[s].time())) << what;
+        const Snap a = snap(batch, s), b = snap(alone[s], 0);
+        ASSERT_EQ(a.xvw.size(), b.xvw.size());
+        for (std::size_t k = 0; k < a.xvw.size(); ++k)
+          ASSERT_EQ(bits(a.xvw[k]), bits(b.xvw[k])) << what << ": gid " << k / 9 << " component " << k % 9 << ": "
+                                                     << a.xvw[k] << " vs " << b.xvw[k];
+        expect_same_diagnostics(db[s], alone[s].diagnostics()[0], what);
+        const std::vector<double> pa = slab_profiles(alone[s]);
+        ASSERT_EQ(pa.size() * 3, pb.size());
+        EXPECT_EQ(std::memcmp(pa.data(), pb.data() + s * pa.size(), pa.size() * sizeof(double)), 0)
+            << what << ": profiles differ";
+      }
+    }
+    EXPECT_GT(batch.rebuild_count(), 2);
+  }
+}
+
 // Reference: each system run alone with the same configuration.
 TEST(Determinism, BatchEqualsSingleBitwise) {
   const std::vector<SystemSpec> specs = {pile_system(), intruder_system(), gas_system()};
@@ -218,20 +303,7 @@ TEST(Determinism, BatchEqualsSingleBitwise) {
 // with a tethered, stabilised particle and a rigid lid moving sideways, over 1500 steps with
 // rebuilds; compared with memcmp through the saved states (springs by gid pair included).
 TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
-  std::vector<SystemSpec> specs = {pile_system(), intruder_system(), gas_system()};
-  SystemSpec& p = specs[0];
-  p.control.stab_inv_tau = 1 / 0.02;
-  p.control.stab_gammadot = 10;
-  p.control.tether_k = 50;
-  p.control.tether_z0 = 2.5 * 0.005;
-  p.particles[40].flags = FLAG_TETHERED;
-  p.control.rigid_velocity[0] = 0.05;
-  p.control.rigid_velocity[2] = -0.02;
-  for (int i = 0; i < 5; ++i)
-    for (int j = 0; j < 5; ++j)
-      p.particles.push_back(
-          sphere(Vec3(p.lo[0] + (i + 0.6) * 1.15 * 0.005, p.lo[1] + (j + 0.6) * 1.15 * 0.005, 4.6 * 0.005), Vec3(),
-                 0.0025, 2500, RIGID));
+  std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), gas_system()};
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
   EngineConfig cfg;
   cfg.dt = 1e-5;
@@ -242,20 +314,6 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
   Engine once(cfg, mats, specs);
   ASSERT_FALSE(gather.pair_once());
   ASSERT_TRUE(once.pair_once());
-  // The stress profile of each system in 6 slabs (its virial reads the tangential force of
-  // both sides of every contact, so the partners' springs).
-  auto profile = [](const Engine& e) {
-    const index_t S = e.nsystems();
-    constexpr int nslab = 6;
-    Kokkos::View<ProfileSpec*, MemSpace> spec("spec", S);
-    auto h = Kokkos::create_mirror_view(spec);
-    for (index_t s = 0; s < S; ++s) h(s) = ProfileSpec{e.geometry(s).lo[2], e.geometry(s).len[2] / nslab};
-    Kokkos::deep_copy(spec, h);
-    ProfileView acc("acc", S, nslab, profile::NCOL), scratch;
-    e.accumulate_profiles(spec, acc, scratch);
-    auto out = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), acc);
-    return std::vector<double>(out.data(), out.data() + out.span());
-  };
   for (int chunk = 0; chunk < 3; ++chunk) {
     gather.run(500);
     once.run(500);
@@ -276,7 +334,7 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
       EXPECT_GT(a.springs.size() / 3, 20u) << "too few contacts with history";
     };
     auto compare_profiles = [&] {
-      const std::vector<double> pa = profile(gather), pb = profile(once);
+      const std::vector<double> pa = slab_profiles(gather), pb = slab_profiles(once);
       ASSERT_EQ(pa.size(), pb.size());
       EXPECT_EQ(std::memcmp(pa.data(), pb.data(), pa.size() * sizeof(double)), 0) << "stress profiles differ";
     };

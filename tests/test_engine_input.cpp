@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <string>
 
 namespace {
@@ -29,6 +30,18 @@ TEST(EngineInput, NonPositiveRadiusAndDensity) {
   EXPECT_NE(engine_error(s).find("radius must be > 0"), std::string::npos);
   s.particles[0] = sphere(Vec3(0, 0, 0), Vec3(), 0.001, 0);
   EXPECT_NE(engine_error(s).find("density must be > 0"), std::string::npos);
+}
+
+TEST(EngineInput, ASystemsOwnTimeStepMustBePositiveOrZero) {
+  SystemSpec s = open_box(0.1, -0.05, 0.1);
+  s.particles.push_back(sphere(Vec3(0, 0, 0), Vec3(), 0.001, 2500));
+  for (const double bad : {-1e-6, std::nan(""), HUGE_VAL}) {
+    s.dt = bad;
+    EXPECT_NE(engine_error(s).find("system 0: dt must be > 0 (or 0: the engine's)"), std::string::npos)
+        << bad << ": " << engine_error(s);
+  }
+  s.dt = 0;  // the engine's
+  EXPECT_EQ(engine_error(s), "");
 }
 
 TEST(EngineInput, BoxTooShortForThreeCells) {

@@ -138,7 +138,7 @@ TEST(IntruderTether, SpringCarriesExactlyTheWeight) {
   double t_first = -1, t_last = -1;
   double prev = A;
   for (long n = 0; n < steps; ++n) {
-    ctl.update(e, cfg.dt);
+    ctl.update(e);
     e.step();
     if ((n + 1) % every == 0) {
       const double zi = e.tethered_position()[0].z;

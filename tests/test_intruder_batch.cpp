@@ -214,3 +214,33 @@ TEST(IntruderBatch, PhaseBCountsTheParticleStepsItsEngineRan) {
 }
 
 }  // namespace
+
+namespace {
+
+// A run with checkpoints (PhaseHooks) counts its clock in steps of one time step, so phase B
+// refuses members of different time steps there, before it touches a bed; without hooks (a
+// campaign batch) they share the engine (CampaignRun tests). Reference: the bed density sets dt
+// (a fraction of the Rayleigh time, which grows with sqrt(rho)).
+TEST(IntruderBatch, ARunWithCheckpointsRefusesMembersOfDifferentTimeSteps) {
+  const auto member = [](double rho) {
+    CaseReader reader = CaseReader::from_string(
+        "[run]\nsettle_time = 0.1\nshear_time = 0.1\nprogress = false\n"
+        "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\ndensity = " + std::to_string(rho) + "\n",
+        "dt_hooks");
+    return read_intruder_case(reader);
+  };
+  const IntruderCase a = member(2500), b = member(1250);
+  ASSERT_NE(a.shear.dt, b.shear.dt);
+  const ShearedBed bed;  // not reached
+  Progress progress(1, 0, false);
+  PhaseHooks hooks;
+  hooks.after_step = [](const Engine&, long, double, const PhaseHooks::Save&) {};
+  try {
+    measure_intruders({&a, &b}, {&bed, &bed}, progress, {}, hooks);
+    ADD_FAILURE() << "no error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("needs one time step for all its members"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace

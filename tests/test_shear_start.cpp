@@ -45,7 +45,7 @@ TEST(ShearLoading, TallCellAtG15StaysBelowStopLimit) {
   const long n = std::lround(c.settle_time / c.dt);
   double worst = 0, t_worst = 0, z_bed_top = 0;
   for (long step = 0; step < n; ++step) {
-    ctl.update(engine, c.dt);
+    ctl.update(engine);
     engine.step();
     if (step % 20 == 0) {  // the contact time is ~20 steps: this samples every impact's peak region
       const double o = engine.diagnostics()[0].max_overlap_ratio;

@@ -140,7 +140,7 @@ Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<Intrud
       // The relative 1e-12 keeps speeds exactly speed_ratio apart (gammadot 10 and 15, say)
       // together whatever the rounding of gammadot H; lids at rest (0 <= 0) batch together.
       const bool speeds_fit = hi <= lo * speed_ratio * (1 + 1e-12);
-      if (can_share_engine(first.shear, cases[m].shear) && p.batches[b].size() < max_members &&
+      if (can_share_measurement(first.shear, cases[m].shear) && p.batches[b].size() < max_members &&
           particles[b] + n <= max_particles && f.size() <= static_cast<std::size_t>(kMaxMaterials - 1) && speeds_fit)
         break;
     }
@@ -158,6 +158,49 @@ Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<Intrud
     p.lid_hi[b] = std::max(p.lid_hi[b], u);
   }
   return p;
+}
+
+// The phase-A groups of a batch: its beds (bed_key order of first appearance) split into the
+// sets that can share one phase-A engine (the same dt and phase steps: can_share_engine). Phase B
+// then measures every member of the batch in one engine, each system with its own dt.
+std::vector<std::vector<std::size_t>> phase_a_groups(const std::vector<ShearCase>& beds) {
+  std::vector<std::vector<std::size_t>> groups;
+  for (std::size_t k = 0; k < beds.size(); ++k) {
+    std::size_t g = 0;
+    while (g < groups.size() && !can_share_engine(beds[groups[g].front()], beds[k])) ++g;
+    if (g == groups.size()) groups.emplace_back();
+    groups[g].push_back(k);
+  }
+  return groups;
+}
+
+// The beds of a batch's members: one per distinct bed_key, in order of first appearance, and each
+// member's bed.
+std::vector<ShearCase> batch_beds(const std::vector<std::size_t>& ms, const std::vector<IntruderCase>& cases,
+                                  std::vector<std::size_t>* bed_of) {
+  std::vector<ShearCase> beds;
+  std::map<std::string, std::size_t> bed_of_key;
+  if (bed_of) bed_of->assign(ms.size(), 0);
+  for (std::size_t k = 0; k < ms.size(); ++k) {
+    const ShearCase& sc = cases[ms[k]].shear;
+    auto it = bed_of_key.find(bed_key(sc));
+    if (it == bed_of_key.end()) {
+      it = bed_of_key.emplace(bed_key(sc), beds.size()).first;
+      beds.push_back(sc);
+    }
+    if (bed_of) (*bed_of)[k] = it->second;
+  }
+  return beds;
+}
+
+// "1.776e-05 s", or "1.123e-05 to 2.512e-05 s" for a batch of several time steps.
+std::string dt_range(const std::vector<ShearCase>& beds) {
+  double lo = beds.front().dt, hi = lo;
+  for (const ShearCase& b : beds) lo = std::min(lo, b.dt), hi = std::max(hi, b.dt);
+  char buf[64];
+  if (lo == hi) std::snprintf(buf, sizeof buf, "%.4g s", lo);
+  else std::snprintf(buf, sizeof buf, "%.4g to %.4g s", lo, hi);
+  return buf;
 }
 
 std::string describe(const CampaignMember& m, const IntruderCase& c) {
@@ -240,19 +283,20 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
                plan.batches.size(), plan.batches.size() == 1 ? "" : "es", max_members, max_particles);
   if (o.dry_run) {
     for (std::size_t b = 0; b < plan.batches.size(); ++b) {
-      std::set<std::string> beds;
+      const std::vector<ShearCase> beds = batch_beds(plan.batches[b], cases, nullptr);
       long n = 0;
-      for (std::size_t m : plan.batches[b]) {
-        beds.insert(bed_key(cases[m].shear));
-        n += cases[m].shear.particles;
-      }
-      std::fprintf(o.log, "batch %zu: %zu members on %zu beds, ~%ld spheres, dt = %.4g s, lid %.3g-%.3g m/s\n", b + 1,
-                   plan.batches[b].size(), beds.size(), n, cases[plan.batches[b].front()].shear.dt, plan.lid_lo[b],
-                   plan.lid_hi[b]);
+      for (std::size_t m : plan.batches[b]) n += cases[m].shear.particles;
+      const auto groups = phase_a_groups(beds);
+      std::fprintf(o.log, "batch %zu: %zu members on %zu beds, ~%ld spheres, dt = %s, lid %.3g-%.3g m/s\n", b + 1,
+                   plan.batches[b].size(), beds.size(), n, dt_range(beds).c_str(), plan.lid_lo[b], plan.lid_hi[b]);
+      if (groups.size() > 1)
+        for (std::size_t g = 0; g < groups.size(); ++g)
+          std::fprintf(o.log, "  phase A group %zu: %zu beds, dt = %.4g s\n", g + 1, groups[g].size(),
+                       beds[groups[g].front()].dt);
       for (std::size_t m : plan.batches[b])
-        std::fprintf(o.log, "  %s  %s  [%s]  %g x %g x %g d\n", c.members[m].name.c_str(),
-                     describe(c.members[m], cases[m]).c_str(), c.members[m].label.c_str(), cases[m].length_d,
-                     cases[m].width_d, cases[m].shear.height_d);
+        std::fprintf(o.log, "  %s  %s  [%s]  dt = %.4g s  %g x %g x %g d\n", c.members[m].name.c_str(),
+                     describe(c.members[m], cases[m]).c_str(), c.members[m].label.c_str(), cases[m].shear.dt,
+                     cases[m].length_d, cases[m].width_d, cases[m].shear.height_d);
     }
     run.batches = plan.batches.size();
     return run;
@@ -264,44 +308,54 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
   // unfinished members are run again one by one, so that one bad member cannot sink the others.
   std::function<void(const std::vector<std::size_t>&, std::size_t)> run_batch = [&](const std::vector<std::size_t>& ms,
                                                                                     std::size_t batch_no) {
-    std::vector<ShearCase> bed_cases;
-    std::map<std::string, std::size_t> bed_of_key;
-    std::vector<std::size_t> bed_of(ms.size());
+    std::vector<std::size_t> bed_of;
+    const std::vector<ShearCase> bed_cases = batch_beds(ms, cases, &bed_of);
+    const auto groups = phase_a_groups(bed_cases);
     long particles = 0;
-    double t_end = 0;
+    double t_end = 0, t_a = 0;
     for (std::size_t k = 0; k < ms.size(); ++k) {
       const IntruderCase& ic = cases[ms[k]];
-      const std::string key = bed_key(ic.shear);
-      auto it = bed_of_key.find(key);
-      if (it == bed_of_key.end()) {
-        it = bed_of_key.emplace(key, bed_cases.size()).first;
-        bed_cases.push_back(ic.shear);
-      }
-      bed_of[k] = it->second;
       particles += ic.shear.particles;
+      t_a = std::max(t_a, ic.shear.settle_time + ic.shear.shear_time);
       t_end = std::max(t_end, ic.shear.settle_time + ic.shear.shear_time + ic.settle_in_time + ic.measure_time);
     }
-    std::fprintf(o.log, "batch %zu: %zu member%s on %zu bed%s, ~%ld spheres, dt = %.4g s\n", batch_no, ms.size(),
+    std::fprintf(o.log, "batch %zu: %zu member%s on %zu bed%s, ~%ld spheres, dt = %s\n", batch_no, ms.size(),
                  ms.size() == 1 ? "" : "s", bed_cases.size(), bed_cases.size() == 1 ? "" : "s", particles,
-                 cases[ms.front()].shear.dt);
+                 dt_range(bed_cases).c_str());
     std::fflush(o.log);
-    Progress progress(t_end, particles, o.progress);
+    // The progress line's clock runs through the phase-A groups end to end, then phase B.
+    Progress progress(t_end + static_cast<double>(groups.size() - 1) * t_a, particles, o.progress);
     long batch_particles = 0;
     try {
-      const auto ta = std::chrono::steady_clock::now();
-      long rebuilds_a = 0;
-      const std::vector<ShearedBed> beds = shear_beds(bed_cases, progress, {}, &rebuilds_a);
-      long bed_spheres = 0;
-      for (const ShearedBed& b : beds) bed_spheres += static_cast<long>(b.cell.spec.particles.size());
-      const long steps_a = std::lround((bed_cases[0].settle_time + bed_cases[0].shear_time) / bed_cases[0].dt);
-      const double wall_a = std::chrono::duration<double>(std::chrono::steady_clock::now() - ta).count();
-      run.particle_steps += static_cast<long long>(bed_spheres) * steps_a;
-      std::fprintf(o.log,
-                   "  phase A (beds, no intruder): %zu systems, %ld spheres, %ld steps, %ld rebuilds, %.1f s, "
-                   "%.3g particle-steps/s\n",
-                   beds.size(), bed_spheres, steps_a, rebuilds_a, wall_a,
-                   wall_a > 0 ? bed_spheres * double(steps_a) / wall_a : 0.0);
-      std::fflush(o.log);
+      std::vector<ShearedBed> beds(bed_cases.size());
+      for (std::size_t g = 0; g < groups.size(); ++g) {
+        const auto ta = std::chrono::steady_clock::now();
+        std::vector<ShearCase> group_cases;
+        for (std::size_t k : groups[g]) group_cases.push_back(bed_cases[k]);
+        long rebuilds_a = 0;
+        progress.set_offset(static_cast<double>(g) * t_a);
+        std::vector<ShearedBed> sheared = shear_beds(group_cases, progress, {}, &rebuilds_a);
+        long bed_spheres = 0;
+        for (const ShearedBed& b : sheared) bed_spheres += static_cast<long>(b.cell.spec.particles.size());
+        const long steps_a = std::lround(group_cases[0].settle_time / group_cases[0].dt) +
+                             std::lround(group_cases[0].shear_time / group_cases[0].dt);
+        const double wall_a = std::chrono::duration<double>(std::chrono::steady_clock::now() - ta).count();
+        run.particle_steps += static_cast<long long>(bed_spheres) * steps_a;
+        std::string group;
+        if (groups.size() > 1) {
+          char buf[64];
+          std::snprintf(buf, sizeof buf, " group %zu/%zu, dt = %.4g s,", g + 1, groups.size(), group_cases[0].dt);
+          group = buf;
+        }
+        std::fprintf(o.log,
+                     "  phase A (beds, no intruder):%s %zu systems, %ld spheres, %ld steps, %ld rebuilds, %.1f s, "
+                     "%.3g particle-steps/s\n",
+                     group.c_str(), sheared.size(), bed_spheres, steps_a, rebuilds_a, wall_a,
+                     wall_a > 0 ? bed_spheres * double(steps_a) / wall_a : 0.0);
+        std::fflush(o.log);
+        for (std::size_t j = 0; j < groups[g].size(); ++j) beds[groups[g][j]] = std::move(sheared[j]);
+      }
+      progress.set_offset(static_cast<double>(groups.size() - 1) * t_a);
       const auto tb = std::chrono::steady_clock::now();
       std::vector<const IntruderCase*> cp;
       std::vector<const ShearedBed*> bp;

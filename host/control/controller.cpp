@@ -6,14 +6,16 @@ void Controller::add(index_t system, std::unique_ptr<ControlTerm> term) {
   terms_.emplace_back(system, std::move(term));
 }
 
-void Controller::update(Engine& e, double dt_to_next) {
+void Controller::update(Engine& e) {
   ControlInputs in;
-  in.time = e.time();
-  in.dt = dt_to_next;
   bool need_force = false;
   for (const auto& t : terms_) need_force = need_force || t.second->needs_rigid_force();
   if (need_force) in.rigid_force = e.rigid_force();
-  for (auto& t : terms_) t.second->update(t.first, in, e.control(t.first));
+  for (auto& t : terms_) {
+    in.time = e.time(t.first);
+    in.dt = e.dt(t.first);
+    t.second->update(t.first, in, e.control(t.first));
+  }
   e.push_controls();
 }
 

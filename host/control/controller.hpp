@@ -15,8 +15,8 @@ namespace segforce {
 // What terms may read, computed once per controller update for all systems.
 struct ControlInputs {
   std::vector<Vec3> rigid_force;  // bed force on each system's top wall, N
-  double time = 0;                // s
-  double dt = 0;                  // s, time until the next update
+  double time = 0;                // s: the term's system's time (Engine::time(s))
+  double dt = 0;                  // s: its time step, the time until the next update
 };
 
 class ControlTerm {
@@ -36,8 +36,10 @@ class ControlTerm {
 class Controller {
  public:
   void add(index_t system, std::unique_ptr<ControlTerm> term);
-  // Runs every term, then pushes the controls to the device (a few scalars per system).
-  void update(Engine& e, double dt_to_next);
+  // Runs every term, then pushes the controls to the device (a few scalars per system). Called
+  // before each step: a term sees its own system's time and time step (systems of one engine may
+  // have different ones).
+  void update(Engine& e);
   const std::vector<std::pair<index_t, std::unique_ptr<ControlTerm>>>& terms() const { return terms_; }
   // Every term's state, in term order, end to end; set_state splits it by the terms' sizes.
   std::vector<double> state() const;

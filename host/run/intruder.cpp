@@ -289,10 +289,14 @@ struct Measurement {
 
 }  // namespace
 
+bool can_share_measurement(const ShearCase& a, const ShearCase& b) {
+  return a.skin_d * a.bed.d == b.skin_d * b.bed.d && a.force_scheme == b.force_scheme &&
+         a.sheared_frame == b.sheared_frame && same_material(a.material, b.material);
+}
+
 bool can_share_engine(const ShearCase& a, const ShearCase& b) {
   const auto steps = [](double t, double dt) { return std::lround(t / dt); };
-  return a.dt == b.dt && a.skin_d * a.bed.d == b.skin_d * b.bed.d && a.force_scheme == b.force_scheme &&
-         a.sheared_frame == b.sheared_frame && same_material(a.material, b.material) &&
+  return can_share_measurement(a, b) && a.dt == b.dt &&
          steps(a.settle_time, a.dt) == steps(b.settle_time, b.dt) &&
          steps(a.shear_time, a.dt) == steps(b.shear_time, b.dt) &&
          std::max(1L, steps(a.profile_interval, a.dt)) == std::max(1L, steps(b.profile_interval, b.dt));
@@ -314,6 +318,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
     out[s].cell = bed_cell(beds[s]);
     if (s == 0) std::fputs(short_loading_warning(beds[s], out[s].cell).c_str(), stderr);  // the beds share settle_time
     specs.push_back(out[s].cell.spec);
+    specs.back().dt = beds[s].dt;
     // A restart continues with the checkpoint's particles (the pour is then only the box).
     if (restart) specs.back().particles = particles_of(restart->engine, s);
   }
@@ -375,7 +380,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
   const long rebuilds_at_start = a.rebuild_count();  // the constructor's build, or the checkpoint's count
   for (long step = a.step_count(); step < n_settle + n_shear; ++step) {
     if (step == n_settle) ctl = bed_controller(true, lid_state(false), lid_state(true));  // the shear starts
-    ctl.update(a, dt);
+    ctl.update(a);
     a.step();
     if (step >= n_settle + n_shear / 2 && (step + 1) % prof_every == 0) {
       Kokkos::deep_copy(acc, 0.0);
@@ -423,9 +428,13 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   // Materials: the bed's, then one per distinct intruder friction.
   std::vector<Material> materials = {s0.material};
   std::vector<int> material_of(S);
+  const bool has_hooks = restart || hooks.after_step || hooks.finish;
   for (std::size_t k = 0; k < S; ++k) {
-    if (!can_share_engine(s0, cases[k]->shear))
-      throw std::invalid_argument("measure_intruders: cases with different dt, skin, material or phase lengths");
+    if (!can_share_measurement(s0, cases[k]->shear))
+      throw std::invalid_argument("measure_intruders: cases with different skin, force scheme, frame or bed material");
+    // The run's clock (PhaseHooks) is the steps of one time step.
+    if (has_hooks && cases[k]->shear.dt != s0.dt)
+      throw std::invalid_argument("measure_intruders: a run with checkpoints needs one time step for all its members");
     Material m = cases[k]->shear.material;
     m.friction = cases[k]->friction;
     std::size_t j = 1;
@@ -467,6 +476,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       mk.res.phi_err = beds[k]->phi.error;
       specs.push_back(insert_intruder(c, *beds[k], material_of[k], mk.res));
     }
+    specs.back().dt = sc.dt;  // each member steps with its own bed's time step
     system_of[k] = s;
     mk.gid = first_gid + static_cast<gid_t>(specs.back().particles.size() - 1);
     first_gid += static_cast<gid_t>(specs.back().particles.size());
@@ -498,6 +508,16 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   // The run's clock (PhaseHooks): phase A's steps and time, then phase B's.
   const double t_phase_a = s0.settle_time + s0.shear_time;
   const long n_phase_a = std::lround(s0.settle_time / s0.dt) + std::lround(s0.shear_time / s0.dt);
+  // The progress line's clock: the time of the member that runs the most steps (members of
+  // other time steps are at other times after the same steps), so that it ends with the run.
+  double clock_dt = s0.dt;
+  long most_steps = -1;
+  for (const Measurement& mk : m)
+    if (mk.active && mk.settle_steps + mk.max_steps > most_steps) {
+      most_steps = mk.settle_steps + mk.max_steps;
+      clock_dt = mk.c->shear.dt;
+    }
+  const auto clock = [&]() { return t_phase_a + b->step_count() * clock_dt; };
   if (restart) {
     StateReader read(restart->driver);
     std::vector<double> controller;
@@ -505,7 +525,8 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     b->restore(restart->engine);
     ctl.set_state(controller);
   } else {
-    for (Measurement& mk : m) mk.t_start = b->time() + mk.settle_steps * s0.dt;
+    for (std::size_t k = 0; k < S; ++k)
+      if (system_of[k] >= 0) m[k].t_start = b->time(system_of[k]) + m[k].settle_steps * cases[k]->shear.dt;
   }
   const auto save = [&](DriverState& ds) {
     StateWriter write(ds);
@@ -514,7 +535,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       if (beds[k]->error.empty()) m[k].fields(write, member_key(k));
   };
   const auto end_member = [&](std::size_t k) {
-    m[k].finish(std::max(0.0, b->time() - m[k].t_start), progress.elapsed_s());
+    m[k].finish(std::max(0.0, b->time(system_of[k]) - m[k].t_start), progress.elapsed_s());
     if (done) done(k, m[k].res, m[k].series);
   };
   // Members that had finished (or failed) before the checkpoint get their results again.
@@ -618,7 +639,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     if (stats) ++stats->repacks;
   };
   for (long step = b->step_count(); step < max_steps && active > 0; ++step) {
-    ctl.update(*b, s0.dt);
+    ctl.update(*b);
     const long rebuilds_before = b->rebuild_count();
     b->step();
     if (stats) {
@@ -639,7 +660,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       if (!mk.samples_after(step)) continue;
       const index_t sys = static_cast<index_t>(system_of[k]);
       const Vec3 xi = probes->position(sys), vi = probes->velocity(sys);
-      mk.series.time.push_back(b->time() - mk.t_start);
+      mk.series.time.push_back(b->time(sys) - mk.t_start);
       mk.series.z.push_back(xi.z);
       mk.series.wall_height.push_back(mk.servo->height());
       if (mk.series.z.size() % 10 == 0) {
@@ -682,8 +703,8 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
         end_member(k);
         --active;
       }
-      progress.update(t_phase_a + b->time(), b->step_count());
-      if (!hooks.after_step) stop_if_requested(t_phase_a + b->time());
+      progress.update(clock(), b->step_count());
+      if (!hooks.after_step) stop_if_requested(clock());
     }
     for (std::size_t k = 0; k < S; ++k) {
       Measurement& mk = m[k];
@@ -691,7 +712,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       const long local = step - mk.settle_steps;
       if (local < 0) continue;
       bool stop = local + 1 >= mk.max_steps;
-      if (mk.c->tethered && (local + 1) % mk.check_every == 0 && b->time() - mk.t_start >= mk.c->min_time &&
+      if (mk.c->tethered && (local + 1) % mk.check_every == 0 && b->time(system_of[k]) - mk.t_start >= mk.c->min_time &&
           mk.series.z.size() > 20) {
         mk.evaluate();
         if (std::fabs(mk.res.force) > 0 && mk.res.force_err / std::fabs(mk.res.force) < mk.c->target_rel_error) {

@@ -87,9 +87,13 @@ struct ShearedBed {
   std::string error;                // non-empty: this bed's system failed; no state
 };
 
-// Whether two cases can share an engine in phase A (same dt, skin, bed material, loading,
-// shear and profile steps) and in phase B (the same, and the intruder materials fit the
-// engine's material table: kMaxMaterials - 1 distinct intruder frictions).
+// Whether two cases can share an engine in phase B (measure_intruders): the same skin, force
+// scheme, rebuild frame and bed material; their time steps may differ (each system steps with
+// its own, SystemSpec::dt). The intruder materials must also fit the engine's material table
+// (kMaxMaterials - 1 distinct intruder frictions).
+bool can_share_measurement(const ShearCase& a, const ShearCase& b);
+// Whether two beds can share an engine in phase A (shear_beds): can_share_measurement, and the
+// same dt and the same steps of loading, shear and profiles.
 bool can_share_engine(const ShearCase& a, const ShearCase& b);
 
 // How run_intruder checkpoints its batch of one inside the phases; campaigns pass none (they

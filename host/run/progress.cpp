@@ -18,6 +18,7 @@ void Progress::update(double t_sim, long steps_done) {
   const auto now = std::chrono::steady_clock::now();
   if (std::chrono::duration<double>(now - last_).count() < 0.5) return;
   last_ = now;
+  t_sim += offset_;
   const double el = elapsed_s();
   const double sps = el > 0 ? steps_done / el : 0;
   const double frac = t_end_ > 0 ? t_sim / t_end_ : 0;

@@ -356,7 +356,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
   for (long step = p.step; step < n_total; ++step) {
     // Start the shear: the wall moves at gammadot H, the stabilising force switches on.
     if (step == n_settle) ctl = shear_controller(c, cell.wall_mass, true, servo->height(), servo->velocity(), servo);
-    ctl.update(engine, c.dt);
+    ctl.update(engine);
     engine.step();
     const bool shearing = step >= n_settle;
     // The servo reads the bed force every step; average all of them over the window (a sampled
