@@ -200,7 +200,12 @@ std::vector<double> slab_profiles(const Engine& e) {
   ProfileView acc("acc", S, nslab, profile::NCOL), scratch;
   e.accumulate_profiles(spec, acc, scratch);
   auto out = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), acc);
-  return std::vector<double>(out.data(), out.data() + out.span());
+  // In system, slab, column order whatever the View's layout (a GPU's is LayoutLeft).
+  std::vector<double> rows;
+  for (index_t s = 0; s < S; ++s)
+    for (int k = 0; k < nslab; ++k)
+      for (int c = 0; c < profile::NCOL; ++c) rows.push_back(out(s, k, c));
+  return rows;
 }
 
 // Systems of different time steps in one engine (SystemSpec::dt), with both force schemes.
