@@ -690,6 +690,7 @@ int main(int argc, char** argv) {
       ms.restitution = settle_restitution;
       EngineConfig cs = cfg;
       cs.dt = settle_dt;
+      cs.synchronised = true;  // the same packing whatever the timed split (--unsynchronised)
       Engine pre(cs, MaterialTable({ms}), specs);
       steps_compact = stage(pre, "collapse", boost * kG, 0.0);
       steps_unload = stage(pre, "rest", kG, drag_tau);

@@ -5,6 +5,9 @@
 #   3. LIGGGHTS (bench/liggghts/in.packing, 1 MPI rank / 1 core) times the same state,
 # each REPEAT times; the best of each is reported with the LIGGGHTS ratio. All codes run the
 # same WARMUP untimed steps, then STEPS timed ones, with a thermo/diagnostics pass every 100.
+# segforce runs twice per round: with its own velocity split (synchronised, Vyas et al.: one
+# square root and one division more per touching pair) and with LIGGGHTS's (--unsynchronised),
+# which is the contact model LIGGGHTS computes.
 # Usage: bench/compare_liggghts.sh [N=10000] [STEPS=1000] [WARMUP=200] [REPEAT=3]
 # Env: BUILD (default build/cpu), OUT (default bench/out/N), LIGGGHTS (default liggghts).
 set -euo pipefail
@@ -37,6 +40,10 @@ for r in $(seq 1 "$REPEAT"); do
     OMP_NUM_THREADS=$t "$BENCH" --read-data "$DATA" --steps "$STEPS" --warmup "$WARMUP" \
       --json "$OUT/segforce_t${t}_r$r.json" > "$OUT/segforce_t${t}_r$r.log"
     grep -E "contacts/particle|particle-steps/s|B/particle" "$OUT/segforce_t${t}_r$r.log"
+    echo "== segforce --unsynchronised, $t thread(s), run $r"
+    OMP_NUM_THREADS=$t "$BENCH" --read-data "$DATA" --steps "$STEPS" --warmup "$WARMUP" --unsynchronised \
+      --json "$OUT/segforce_u_t${t}_r$r.json" > "$OUT/segforce_u_t${t}_r$r.log"
+    grep -E "particle-steps/s" "$OUT/segforce_u_t${t}_r$r.log"
   done
   echo "== LIGGGHTS, 1 core, run $r  (load $(cut -d' ' -f1-3 /proc/loadavg))"
   (cd "$OUT" && "$LIGGGHTS" -in "$ROOT/bench/liggghts/in.packing" -var data "$DATA" -var warmup "$WARMUP" \
@@ -54,10 +61,12 @@ done
 python3 - "$OUT" "$REPEAT" "$STEPS" <<'PY'
 import json, re, sys, glob
 out, repeat, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-best = {}
+best, best_u = {}, {}
 for t in (1, 2):
     recs = [json.load(open(f)) for f in glob.glob(f"{out}/segforce_t{t}_r*.json")]
     best[t] = max(recs, key=lambda j: j["particle_steps_per_s"])
+    recs = [json.load(open(f)) for f in glob.glob(f"{out}/segforce_u_t{t}_r*.json")]
+    best_u[t] = max(recs, key=lambda j: j["particle_steps_per_s"]) if recs else None
 def rates(pattern):
     r = []
     for f in glob.glob(f"{out}/{pattern}"):
@@ -79,16 +88,21 @@ print(f"\nN = {b1['n_total']} spheres ({b1['n_mobile_per_system']} mobile + {b1[
 print(f"{'code':<10} {'threads':>7} {'particle-steps/s':>17} {'B/particle':>11} {'vs LIGGGHTS':>12}")
 L2 = max(lig2) if lig2 else None
 print("(vs LIGGGHTS: against LIGGGHTS on as many cores: 1 process, or 2 MPI ranks where mpirun ran)")
-for t in (1, 2):
-    j = best[t]
-    ref = L if t == 1 else L2
-    ratio = j['particle_steps_per_s'] / ref if ref else float('nan')
-    print(f"{'segforce':<10} {t:>7} {j['particle_steps_per_s']:>17.4g} {j['bytes_per_particle']:>11.0f} "
-          f"{ratio:>12.2f}")
+for name, bs in (("segforce", best), ("unsync", best_u)):
+    for t in (1, 2):
+        j = bs[t]
+        if j is None:
+            continue
+        ref = L if t == 1 else L2
+        ratio = j['particle_steps_per_s'] / ref if ref else float('nan')
+        print(f"{name:<10} {t:>7} {j['particle_steps_per_s']:>17.4g} {j['bytes_per_particle']:>11.0f} "
+              f"{ratio:>12.2f}")
+print("(unsync: segforce --unsynchronised, the velocity split LIGGGHTS computes)")
 print(f"{'LIGGGHTS':<10} {1:>7} {L:>17.4g} {mem if mem else float('nan'):>11.0f} {1.0:>12.2f}")
 if L2:
     print(f"{'LIGGGHTS':<10} {2:>7} {L2:>17.4g} {'':>11} {1.0:>12.2f}")
-json.dump({"segforce": {str(t): best[t] for t in best}, "liggghts_particle_steps_per_s": L,
+json.dump({"segforce": {str(t): best[t] for t in best},
+           "segforce_unsynchronised": {str(t): best_u[t] for t in best_u}, "liggghts_particle_steps_per_s": L,
            "liggghts_all": lig, "liggghts_2_ranks_particle_steps_per_s": L2, "liggghts_2_ranks_all": lig2,
            "liggghts_bytes_per_particle_total_process": mem},
           open(f"{out}/summary.json", "w"), indent=2)

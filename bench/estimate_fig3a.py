@@ -6,7 +6,7 @@ batch throughputs (bench/RESULTS.md, "The whole Fig. 3a campaign at production l
   segforce campaign bench/campaign_fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > bench.txt
   python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES] [--split-dt]
 
-RATES names a set of measured rates below (default: the newest, h100-ecc11d6). --split-dt plans
+RATES names a set of measured rates below (default: the newest, h100-4b1ed66). --split-dt plans
 each batch's members of different time steps as batches of their own (the plan of segforce
 before its per-system dt, 2026-12-22): both layouts from one dry run.
 
@@ -19,7 +19,8 @@ estimate of 2026-12-18 (R <= 4: 30 s, 5: 22.5 s, 6: 12.6 s, 8: 5 s); member k ne
 (0.5 + stop) / dt_k steps. The batch's engine is followed as its members end (a repack when the
 running spheres fall below 0.9 of the engine's, as segforce does), each stretch at the rate
 measured for a batch of about that many spheres (RATE_CURVE: log-log between the measured
-batches, flat beyond them; a fast lid's batch scaled by its measured rate over the curve's).
+batches, flat beyond them; a fast lid's batch scaled by its measured rate over the curve's;
+MIXED_DT_FACTOR while the running members have more than one time step).
 Before 2026-12-22 every member was costed at its whole batch's rate, which leaves out the slower
 tail of a shrinking batch (1.34 h instead of 1.46 h for the layout of --split-dt).
 """
@@ -49,15 +50,32 @@ RATE_SETS = {
         (1.5, 2.512e-05): (2.63e8, 5.59e8),
         (1.5, 1.123e-05): (3.61e8, 4.36e8),
     },
+    # H100, commit 4b1ed66 (per-system dt), bench/results/h100-4b1ed66/all-a.log (ec710fc: the same
+    # code but for the per-system dt, six batches) for phase B; phase A from all-b.log's groups.
+    'h100-4b1ed66': {
+        (1.5, 1.776e-05): (5.28e8, 1.10e9),
+        (3.0, 1.776e-05): (3.14e8, 3.86e8),
+        (6.0, 1.776e-05): (3.08e8, 3.55e8),
+        (1.5, 1.256e-05): (3.52e8, 6.33e8),
+        (1.5, 2.512e-05): (2.77e8, 5.68e8),
+        (1.5, 1.123e-05): (3.74e8, 4.41e8),
+    },
 }
-RATES = RATE_SETS['h100-ecc11d6']
+RATES = RATE_SETS['h100-4b1ed66']
 # Phase B rate (particle-steps/s) of a batch holding n spheres at lid 1.5 m/s, from the same calls:
 # the measured batches' (spheres, rate); the two 2.2e5 batches (rho = 1250, 5000) averaged.
 RATE_CURVES = {
     'h200-697ef5e': [(1.1e5, 3.47e8), (2.2e5, 4.94e8), (1.97e6, 1.14e9)],
     'h100-ecc11d6': [(1.1e5, 4.36e8), (2.2e5, 5.93e8), (1.97e6, 1.11e9)],
+    'h100-4b1ed66': [(1.1e5, 4.41e8), (2.2e5, 6.0e8), (1.97e6, 1.10e9)],
 }
-RATE_CURVE = RATE_CURVES['h100-ecc11d6']
+RATE_CURVE = RATE_CURVES['h100-4b1ed66']
+# A batch whose running members have more than one time step runs slower per sphere than the
+# curve: its members of the largest dt set the rebuild pace of all (rho = 5000 rebuilt every 20
+# steps, rho = 2500 alone every 26). The factor is fitted to the one such batch measured, the
+# 188-member batch of bench/results/h100-4b1ed66/all-b.log (phase B 32.2 s), by this model.
+MIXED_DT_FACTOR = {'h200-697ef5e': 1.0, 'h100-ecc11d6': 1.0, 'h100-4b1ed66': 0.886}
+MIXED = MIXED_DT_FACTOR['h100-4b1ed66']
 STOP = {0.5: 30, 0.75: 30, 1: 30, 1.25: 30, 1.5: 30, 2: 30, 2.5: 30, 3: 30, 4: 30, 5: 22.5, 6: 12.6, 8: 5}
 REPACK_BELOW = 0.9
 
@@ -68,8 +86,12 @@ def parse(path):
         m = re.match(r'batch \d+: \d+ members on (\d+) beds, ~\d+ spheres, dt = ([0-9.e+-]+)(?: to [0-9.e+-]+)? s, '
                      r'lid [0-9.]+-([0-9.]+)', line)
         if m:
-            cur = dict(members=[], beds=int(m.group(1)), dt=float(m.group(2)), lid=float(m.group(3)))
+            cur = dict(members=[], beds=int(m.group(1)), dt=float(m.group(2)), lid=float(m.group(3)), groups={})
             batches.append(cur)
+            continue
+        m = re.match(r'\s+phase A group \d+: (\d+) beds, dt = ([0-9.e+-]+) s', line)
+        if m and cur is not None:
+            cur['groups'][float(m.group(2))] = int(m.group(1))
             continue
         m = re.match(r'\s+m\d+\S*\s+tethered R = ([0-9.]+),.*?(?:dt = ([0-9.e+-]+) s\s+)?(\d+) x (\d+) x \d+ d\s*$', line)
         if m and cur is not None:
@@ -78,12 +100,18 @@ def parse(path):
     return batches
 
 
+def group_beds(b, dt):
+    # the beds of the batch's phase-A group of time step dt (the dry run's "phase A group" lines;
+    # a batch of one time step has none: all its beds)
+    return b['groups'][dt] if b['groups'] else b['beds']
+
+
 def split_dt(batches):
     out = []
     for b in batches:
         for dt in sorted({m['dt'] for m in b['members']}):
             ms = [m for m in b['members'] if m['dt'] == dt]
-            out.append(dict(b, members=ms, dt=dt, beds=b['beds'] * len(ms) // len(b['members'])))
+            out.append(dict(b, members=ms, dt=dt, beds=group_beds(b, dt), groups={}))
     return out
 
 
@@ -106,11 +134,12 @@ def rate_at(n):
 
 def tail_seconds(members, dens_b, lid_scale):
     """Phase B wall time of one batch, followed as its members end (repacks as segforce does)."""
-    ends = sorted(((0.5 + STOP[m['R']]) / m['dt'], dens_b * m['area']) for m in members)
-    held = running = sum(n for _, n in ends)
+    ends = sorted(((0.5 + STOP[m['R']]) / m['dt'], dens_b * m['area'], m['dt']) for m in members)
+    held = running = sum(n for _, n, _ in ends)
     t, step = 0.0, 0.0
-    for end, n in ends:
-        t += (end - step) * held / (rate_at(held) * lid_scale)
+    for k, (end, n, _) in enumerate(ends):
+        mixed = len({dt for _, _, dt in ends[k:]}) > 1  # the members still running
+        t += (end - step) * held / (rate_at(held) * lid_scale * (MIXED if mixed else 1.0))
         step = end
         running -= n
         if running < REPACK_BELOW * held:
@@ -135,7 +164,7 @@ def main(prod_path, bench_path, split):
         ps_a = h_a = 0.0
         for dt in sorted({m['dt'] for m in b['members']}):  # the phase-A groups
             ms = [m for m in b['members'] if m['dt'] == dt]
-            ps = dens_a * bed_area(ms, b['beds'] * len(ms) / len(b['members'])) * 3.0 / dt
+            ps = dens_a * bed_area(ms, group_beds(b, dt)) * 3.0 / dt
             ps_a += ps
             h_a += ps / key_rate(b['lid'], dt, 0) / 3600
         ps_b = sum(dens_b * m['area'] * (0.5 + STOP[m['R']]) / m['dt'] for m in b['members'])
@@ -160,4 +189,5 @@ if __name__ == '__main__':
     if len(args) == 3:
         RATES = RATE_SETS[args[2]]
         RATE_CURVE = RATE_CURVES[args[2]]
+        MIXED = MIXED_DT_FACTOR[args[2]]
     main(args[0], args[1], '--split-dt' in flags)

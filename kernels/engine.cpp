@@ -333,7 +333,8 @@ std::string Engine::check(const std::vector<Diagnostics>& d) const {
   for (std::size_t s = 0; s < d.size(); ++s) {
     if (d[s].nonfinite_gid >= 0) {
       std::ostringstream m;
-      m << "non-finite position or velocity at step " << step_ << " (t = " << time() << " s): system " << s
+      m << "non-finite position or velocity at step " << step_ << " (t = " << time(static_cast<index_t>(s))
+        << " s): system " << s
         << ", particle gid " << static_cast<long long>(d[s].nonfinite_gid)
         << "; the time step is probably too large for the contact stiffness";
       throw std::runtime_error(m.str());

@@ -433,12 +433,14 @@ TEST(CampaignRun, ShardUnionRunOneByOneEqualsBatchedCampaign) {
 TEST(CampaignRun, MembersOfOtherBedDensitiesShareOneBatchAndGiveTheirOwnResults) {
   const auto text = [](const fs::path& dir) {
     return "[campaign]\nname = \"rho\"\noutput = \"" + (dir / "table.h5").string() +
-           "\"\n[[sweep]]\nR = [2]\nrho = [1250, 5000]\n" + std::string(kTinyBase);
+           "\"\n[[sweep]]\nR = [2]\nrho = [1250, 5000]\n[[sweep]]\nR = [2]\nrho = [1250]\nseed = [2]\n" +
+           std::string(kTinyBase);
   };
   const fs::path together = fresh_dir("rho_together"), apart = fresh_dir("rho_apart");
   const Campaign ct = write_and_read(together, text(together));
   const Campaign ca = write_and_read(apart, text(apart));
-  ASSERT_EQ(ct.members.size(), 2u);
+  // Three beds, two of one density (seeds 1 and 2): phase-A groups of two beds and of one.
+  ASSERT_EQ(ct.members.size(), 3u);
   segforce::CampaignOptions o;
   o.max_members = 16;
   o.progress = false;
@@ -452,11 +454,12 @@ TEST(CampaignRun, MembersOfOtherBedDensitiesShareOneBatchAndGiveTheirOwnResults)
     char buf[512];
     while (std::fgets(buf, sizeof buf, f)) log += buf;
     std::fclose(f);
-    EXPECT_EQ(occurrences(log, "batch 1: 2 members on 2 beds"), 1u) << log;
+    EXPECT_EQ(occurrences(log, "batch 1: 3 members on 3 beds"), 1u) << log;
     const std::size_t at = log.find("batch 1:");
     ASSERT_NE(at, std::string::npos) << log;
     const std::string line = log.substr(at, log.find('\n', at) - at);
     EXPECT_NE(line.find(" to "), std::string::npos) << line;  // dt = lo to hi s
+    EXPECT_EQ(occurrences(log, "phase A group 1: 2 beds"), 1u) << log;
     EXPECT_EQ(occurrences(log, "phase A group 2: 1 beds"), 1u) << log;
     o.dry_run = false;
   }
@@ -469,17 +472,20 @@ TEST(CampaignRun, MembersOfOtherBedDensitiesShareOneBatchAndGiveTheirOwnResults)
   while (std::fgets(buf, sizeof buf, f)) log += buf;
   std::fclose(f);
   EXPECT_EQ(a.batches, 1u) << log;
-  EXPECT_EQ(a.ran, 2u) << log;
+  EXPECT_EQ(a.ran, 3u) << log;
   EXPECT_EQ(a.failed, 0u) << log;
   EXPECT_EQ(occurrences(log, "phase A (beds, no intruder): group "), 2u) << log;
-  EXPECT_EQ(occurrences(log, "phase B (intruders): 2 systems"), 1u) << log;
+  EXPECT_EQ(occurrences(log, "phase B (intruders): 3 systems"), 1u) << log;
+  // The rho = 5000 member (the largest dt) needs the fewest steps and ends first: a repack.
+  EXPECT_EQ(occurrences(log, " 0 repacks"), 0u) << log;
   const segforce::CampaignRun b = run(ca, 1);
-  EXPECT_EQ(b.batches, 2u);
+  EXPECT_EQ(b.batches, 3u);
   const ResultsTable ta = segforce::read_results_table(a.table_path);
   const ResultsTable tb = segforce::read_results_table(b.table_path);
-  ASSERT_EQ(ta.count(segforce::kMemberFinished), 2u);
+  ASSERT_EQ(ta.count(segforce::kMemberFinished), 3u);
   EXPECT_NE(ta.at(0, "dt"), ta.at(1, "dt"));
-  EXPECT_EQ(ta.at(0, "batch_members"), 2);
+  EXPECT_EQ(ta.at(0, "dt"), ta.at(2, "dt"));
+  EXPECT_EQ(ta.at(0, "batch_members"), 3);
   expect_same_results(ta, tb, "one batch vs one by one");
 }
 

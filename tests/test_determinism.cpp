@@ -215,7 +215,9 @@ std::vector<double> slab_profiles(const Engine& e) {
 // profiles' virial) must take the particle's own system's: one that took another system's
 // changes that system's trajectory at its first step. Each system's clock is its own.
 TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
-  std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), gas_system()};
+  // The lidded pile (rigid lid, tether, stabilising force) is not system 0, so that code reading
+  // system 0's dt or geometry in their paths fails too.
+  std::vector<SystemSpec> specs = {intruder_system(), lidded_pile_system(), gas_system()};
   const double dts[3] = {1e-5, 0.7e-5, 1.3e-5};
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
   for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once}) {

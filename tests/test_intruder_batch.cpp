@@ -239,7 +239,7 @@ TEST(IntruderBatch, ARunWithCheckpointsRefusesMembersOfDifferentTimeSteps) {
     measure_intruders({&a, &b}, {&bed, &bed}, progress, {}, hooks);
     ADD_FAILURE() << "no error";
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("needs one time step for all its members"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("needs one time step and the same phase-A steps"), std::string::npos) << e.what();
   }
 }
 

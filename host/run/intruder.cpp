@@ -432,9 +432,10 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   for (std::size_t k = 0; k < S; ++k) {
     if (!can_share_measurement(s0, cases[k]->shear))
       throw std::invalid_argument("measure_intruders: cases with different skin, force scheme, frame or bed material");
-    // The run's clock (PhaseHooks) is the steps of one time step.
-    if (has_hooks && cases[k]->shear.dt != s0.dt)
-      throw std::invalid_argument("measure_intruders: a run with checkpoints needs one time step for all its members");
+    // The run's clock (PhaseHooks) counts phase A's steps and phase B's of one time step.
+    if (has_hooks && !can_share_engine(s0, cases[k]->shear))
+      throw std::invalid_argument(
+          "measure_intruders: a run with checkpoints needs one time step and the same phase-A steps for all its members");
     Material m = cases[k]->shear.material;
     m.friction = cases[k]->friction;
     std::size_t j = 1;
