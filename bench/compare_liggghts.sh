@@ -37,13 +37,13 @@ fi
 for r in $(seq 1 "$REPEAT"); do
   for t in 1 2; do
     echo "== segforce, $t thread(s), run $r  (load $(cut -d' ' -f1-3 /proc/loadavg))"
-    OMP_NUM_THREADS=$t "$BENCH" --read-data "$DATA" --steps "$STEPS" --warmup "$WARMUP" \
-      --json "$OUT/segforce_t${t}_r$r.json" > "$OUT/segforce_t${t}_r$r.log"
-    grep -E "contacts/particle|particle-steps/s|B/particle" "$OUT/segforce_t${t}_r$r.log"
-    echo "== segforce --unsynchronised, $t thread(s), run $r"
-    OMP_NUM_THREADS=$t "$BENCH" --read-data "$DATA" --steps "$STEPS" --warmup "$WARMUP" --unsynchronised \
-      --json "$OUT/segforce_u_t${t}_r$r.json" > "$OUT/segforce_u_t${t}_r$r.log"
-    grep -E "particle-steps/s" "$OUT/segforce_u_t${t}_r$r.log"
+    for split in "" u; do  # "": segforce's own split; u: --unsynchronised (LIGGGHTS's)
+      tag=segforce_${split:+u_}t${t}_r$r
+      [ -n "$split" ] && echo "== segforce --unsynchronised, $t thread(s), run $r"
+      OMP_NUM_THREADS=$t "$BENCH" --read-data "$DATA" --steps "$STEPS" --warmup "$WARMUP" \
+        ${split:+--unsynchronised} --json "$OUT/$tag.json" > "$OUT/$tag.log"
+      grep -E "contacts/particle|particle-steps/s|B/particle" "$OUT/$tag.log"
+    done
   done
   echo "== LIGGGHTS, 1 core, run $r  (load $(cut -d' ' -f1-3 /proc/loadavg))"
   (cd "$OUT" && "$LIGGGHTS" -in "$ROOT/bench/liggghts/in.packing" -var data "$DATA" -var warmup "$WARMUP" \

@@ -145,6 +145,19 @@ std::size_t occurrences(const std::string& text, const std::string& what) {
   return n;
 }
 
+// run_campaign with its log captured (the options' own log is replaced).
+segforce::CampaignRun run_logged(const Campaign& c, segforce::CampaignOptions o, std::string& log) {
+  std::FILE* f = std::tmpfile();
+  o.log = f;
+  const segforce::CampaignRun r = segforce::run_campaign(c, o);
+  std::rewind(f);
+  char buf[512];
+  log.clear();
+  while (std::fgets(buf, sizeof buf, f)) log += buf;
+  std::fclose(f);
+  return r;
+}
+
 // --- The campaign file ---------------------------------------------------------------------
 
 TEST(CampaignFile, ExpandsBlocksRangesAndSharedMembers) {
@@ -323,15 +336,9 @@ TEST(CampaignBatches, MembersWhoseLidSpeedsDifferGoToDifferentBatches) {
     o.progress = false;
     o.dry_run = true;
     o.speed_ratio = ratio;
-    std::FILE* f = std::tmpfile();
-    o.log = f;
-    const segforce::CampaignRun r = segforce::run_campaign(c, o);
-    if (log) {
-      std::rewind(f);
-      char buf[512];
-      while (std::fgets(buf, sizeof buf, f)) *log += buf;
-    }
-    std::fclose(f);
+    std::string text_log;
+    const segforce::CampaignRun r = run_logged(c, o, text_log);
+    if (log) *log += text_log;
     EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
     return r.batches;
   };
@@ -444,16 +451,10 @@ TEST(CampaignRun, MembersOfOtherBedDensitiesShareOneBatchAndGiveTheirOwnResults)
   segforce::CampaignOptions o;
   o.max_members = 16;
   o.progress = false;
+  std::string log;
   {
     o.dry_run = true;
-    std::FILE* f = std::tmpfile();
-    o.log = f;
-    EXPECT_EQ(segforce::run_campaign(ct, o).batches, 1u);
-    std::rewind(f);
-    std::string log;
-    char buf[512];
-    while (std::fgets(buf, sizeof buf, f)) log += buf;
-    std::fclose(f);
+    EXPECT_EQ(run_logged(ct, o, log).batches, 1u);
     EXPECT_EQ(occurrences(log, "batch 1: 3 members on 3 beds"), 1u) << log;
     const std::size_t at = log.find("batch 1:");
     ASSERT_NE(at, std::string::npos) << log;
@@ -463,14 +464,7 @@ TEST(CampaignRun, MembersOfOtherBedDensitiesShareOneBatchAndGiveTheirOwnResults)
     EXPECT_EQ(occurrences(log, "phase A group 2: 1 beds"), 1u) << log;
     o.dry_run = false;
   }
-  std::FILE* f = std::tmpfile();
-  o.log = f;
-  const segforce::CampaignRun a = segforce::run_campaign(ct, o);
-  std::rewind(f);
-  std::string log;
-  char buf[512];
-  while (std::fgets(buf, sizeof buf, f)) log += buf;
-  std::fclose(f);
+  const segforce::CampaignRun a = run_logged(ct, o, log);
   EXPECT_EQ(a.batches, 1u) << log;
   EXPECT_EQ(a.ran, 3u) << log;
   EXPECT_EQ(a.failed, 0u) << log;

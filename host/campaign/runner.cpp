@@ -183,11 +183,8 @@ std::vector<ShearCase> batch_beds(const std::vector<std::size_t>& ms, const std:
   if (bed_of) bed_of->assign(ms.size(), 0);
   for (std::size_t k = 0; k < ms.size(); ++k) {
     const ShearCase& sc = cases[ms[k]].shear;
-    auto it = bed_of_key.find(bed_key(sc));
-    if (it == bed_of_key.end()) {
-      it = bed_of_key.emplace(bed_key(sc), beds.size()).first;
-      beds.push_back(sc);
-    }
+    const auto [it, fresh] = bed_of_key.emplace(bed_key(sc), beds.size());
+    if (fresh) beds.push_back(sc);
     if (bed_of) (*bed_of)[k] = it->second;
   }
   return beds;

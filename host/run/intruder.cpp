@@ -318,7 +318,6 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
     out[s].cell = bed_cell(beds[s]);
     if (s == 0) std::fputs(short_loading_warning(beds[s], out[s].cell).c_str(), stderr);  // the beds share settle_time
     specs.push_back(out[s].cell.spec);
-    specs.back().dt = beds[s].dt;
     // A restart continues with the checkpoint's particles (the pour is then only the box).
     if (restart) specs.back().particles = particles_of(restart->engine, s);
   }
