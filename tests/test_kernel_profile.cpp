@@ -28,8 +28,13 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
   {
     KernelProfile profile;
     EXPECT_THROW(KernelProfile second, std::logic_error);
-    const long steps = 400;
-    e.run(steps);
+    const long steps = 400, inner = 150;
+    {
+      ProfileRegion phase("test::phase");  // an outermost region, with the rebuild region inside
+      e.run(inner);
+      e.force_rebuild();
+    }
+    e.run(steps - inner);
     e.force_rebuild();
     const auto& k = profile.kernels();
     ASSERT_TRUE(k.count("segforce::compute_forces"));
@@ -56,6 +61,20 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
     EXPECT_NE(text.find("segforce::compute_forces"), std::string::npos) << text;
     EXPECT_NE(text.find("more kernels"), std::string::npos) << text;
     EXPECT_NE(text.find("region segforce::Engine::rebuild"), std::string::npos) << text;
+    // The kernels of an outermost region: its own launches only, never those outside it, with
+    // those of the regions inside it (the rebuild's neighbour build in the phase). A rebuild
+    // outside the phase is an outermost region of its own, which holds no force launch.
+    const auto within = profile.kernels_within("test::phase");
+    ASSERT_TRUE(within.count("segforce::compute_forces"));
+    EXPECT_EQ(within.at("segforce::compute_forces").count, inner);
+    EXPECT_LE(within.at("segforce::compute_forces").seconds, k.at("segforce::compute_forces").seconds);
+    EXPECT_TRUE(within.count("segforce::build_neighbor_list::fill"));
+    const auto rebuild_alone = profile.kernels_within("segforce::Engine::rebuild");
+    EXPECT_TRUE(rebuild_alone.count("segforce::build_neighbor_list::fill"));
+    EXPECT_FALSE(rebuild_alone.count("segforce::compute_forces"));
+    if (regions.at("test::phase").seconds >= 0.1 * profiled) {
+      EXPECT_NE(text.find("within region test::phase"), std::string::npos) << text;
+    }
   }
   // Removed with the profile: a new one may be made, and it starts from nothing.
   KernelProfile again;

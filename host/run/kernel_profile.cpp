@@ -18,6 +18,9 @@ double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock:
 struct Live {
   std::map<std::string, ProfileEntry> kernels, regions;
   ProfileEntry copies;
+  // The same per outermost open region (a run's phases): kernels by label, and the copies.
+  std::map<std::string, std::map<std::string, ProfileEntry>> kernels_in;
+  std::map<std::string, ProfileEntry> copies_in;
   Clock::time_point start, kernel_t0, copy_t0;
   std::string kernel_label;
   std::vector<std::pair<std::string, Clock::time_point>> open_regions;
@@ -36,9 +39,15 @@ void begin_kernel(const char* name, const std::uint32_t, std::uint64_t*) {
 void end_kernel(std::uint64_t) {
   if (!g_live || g_live->in_copy || !g_live->in_kernel) return;
   Kokkos::fence();
+  const double s = since(g_live->kernel_t0);
   ProfileEntry& e = g_live->kernels[g_live->kernel_label];
-  e.seconds += since(g_live->kernel_t0);
+  e.seconds += s;
   ++e.count;
+  if (!g_live->open_regions.empty()) {
+    ProfileEntry& r = g_live->kernels_in[g_live->open_regions.front().first][g_live->kernel_label];
+    r.seconds += s;
+    ++r.count;
+  }
   g_live->in_kernel = false;
 }
 void begin_copy(Kokkos::Tools::SpaceHandle, const char*, const void*, Kokkos::Tools::SpaceHandle, const char*,
@@ -54,8 +63,14 @@ void end_copy() {
   if (!g_live || g_live->in_copy == 0) return;
   if (--g_live->in_copy == 0) {
     Kokkos::fence();
-    g_live->copies.seconds += since(g_live->copy_t0);
+    const double s = since(g_live->copy_t0);
+    g_live->copies.seconds += s;
     ++g_live->copies.count;
+    if (!g_live->open_regions.empty()) {
+      ProfileEntry& r = g_live->copies_in[g_live->open_regions.front().first];
+      r.seconds += s;
+      ++r.count;
+    }
   }
 }
 void push_region(const char* name) {
@@ -105,6 +120,10 @@ KernelProfile::~KernelProfile() {
 const std::map<std::string, ProfileEntry>& KernelProfile::kernels() const { return g_live->kernels; }
 const std::map<std::string, ProfileEntry>& KernelProfile::regions() const { return g_live->regions; }
 const ProfileEntry& KernelProfile::copies() const { return g_live->copies; }
+std::map<std::string, ProfileEntry> KernelProfile::kernels_within(const std::string& region) const {
+  const auto it = g_live->kernels_in.find(region);
+  return it == g_live->kernels_in.end() ? std::map<std::string, ProfileEntry>{} : it->second;
+}
 double KernelProfile::wall_seconds() const { return since(g_live->start); }
 
 std::string KernelProfile::report(std::size_t rows) const {
@@ -139,6 +158,30 @@ std::string KernelProfile::report(std::size_t rows) const {
   for (const auto& [name, e] : g_live->regions)
     out += format("  region %-41s %10ld %11.4f %7.2f %11.2f  (inclusive)\n", name.c_str(), e.count, e.seconds,
                   pct(e.seconds), e.count ? 1e6 * e.seconds / e.count : 0.0);
+  // Each outermost region that holds a tenth of the wall or more (a run's phases) on its own:
+  // its kernels, in % of the region's time.
+  for (const auto& [name, ks] : g_live->kernels_in) {
+    const auto reg = g_live->regions.find(name);
+    if (reg == g_live->regions.end() || reg->second.seconds < 0.1 * wall) continue;
+    const double span = reg->second.seconds;
+    std::vector<std::pair<std::string, ProfileEntry>> v(ks.begin(), ks.end());
+    std::sort(v.begin(), v.end(), [](const auto& a, const auto& b) { return a.second.seconds > b.second.seconds; });
+    double sum = 0;
+    for (const auto& e : v) sum += e.second.seconds;
+    const auto cp = g_live->copies_in.find(name);
+    const double copy_s = cp == g_live->copies_in.end() ? 0.0 : cp->second.seconds;
+    out += format("within region %s (%.3f s):\n", name.c_str(), span);
+    const std::size_t shown = std::min<std::size_t>(v.size(), 12);
+    for (std::size_t i = 0; i < shown; ++i) {
+      const ProfileEntry& e = v[i].second;
+      out += format("  %-48s %10ld %11.4f %7.2f %11.2f\n", v[i].first.c_str(), e.count, e.seconds,
+                    100 * e.seconds / span, e.count ? 1e6 * e.seconds / e.count : 0.0);
+    }
+    out += format("  %-48s %10s %11.4f %7.2f\n", "kernels, all", "", sum, 100 * sum / span);
+    out += format("  %-48s %10s %11.4f %7.2f\n", "deep copies", "", copy_s, 100 * copy_s / span);
+    out += format("  %-48s %10s %11.4f %7.2f\n", "outside kernels and copies (host)", "", span - sum - copy_s,
+                  100 * (span - sum - copy_s) / span);
+  }
   return out;
 }
 

@@ -33,9 +33,12 @@ class KernelProfile {
   const std::map<std::string, ProfileEntry>& kernels() const;  // by kernel label
   const std::map<std::string, ProfileEntry>& regions() const;  // by region name, inclusive
   const ProfileEntry& copies() const;                         // every deep copy together
+  // The kernels launched while `region` was the outermost open region (a run's phase), by label.
+  std::map<std::string, ProfileEntry> kernels_within(const std::string& region) const;
   double wall_seconds() const;                                // since construction
   // The table: kernels by time (the first `rows`, then the rest summed), copies, regions,
-  // and the wall time outside kernels and copies.
+  // and the wall time outside kernels and copies; then, for each outermost region of a tenth
+  // of the wall or more, its own kernels, copies and host time.
   std::string report(std::size_t rows = 25) const;
 };
 
