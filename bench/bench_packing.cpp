@@ -529,10 +529,6 @@ int main(int argc, char** argv) {
   app.add_option("--scheme", scheme, "contact-force scheme: auto (pair-once on CPUs, gather on GPUs), gather, pair-once")
       ->check(CLI::IsMember({"auto", "gather", "pair-once"}))
       ->capture_default_str();
-  int lanes = 0;
-  app.add_option("--lanes", lanes, "the gather scheme's vector lanes per bed row: 0 automatic (1 on CPUs), 1, 2, 4, 8, 16, 32")
-      ->check(CLI::IsMember({0, 1, 2, 4, 8, 16, 32}))
-      ->capture_default_str();
   app.add_flag("--no-phases", no_phases, "skip the second, phase-timed pass");
   app.add_flag("--unsynchronised", unsynchronised,
                "the velocity split of LIGGGHTS (the normal at t + dt), not the synchronised one of Vyas et al. "
@@ -617,7 +613,6 @@ int main(int argc, char** argv) {
                        : scheme == "pair-once" ? ForceScheme::pair_once
                                                : ForceScheme::automatic;
     cfg.synchronised = !unsynchronised;
-    cfg.gather_lanes = lanes;
     const auto t_setup = Clock::now();
 
     std::printf("segforce_bench  commit %s  version %s  backend %s\n", kGitCommit, kVersion, kBackend);
@@ -630,7 +625,7 @@ int main(int argc, char** argv) {
       std::printf(" (%d FCC cells, %d layers)\n", info.cells, info.layers);
     else
       std::printf(" (from %s)\n", read_path.c_str());
-    std::printf("force scheme: %s  gather lanes %d (0: automatic)\n", scheme.c_str(), lanes);
+    std::printf("force scheme: %s\n", scheme.c_str());
     std::printf("dt %.3g s  skin %.3g m%s  velocity split %s\n", cfg.dt, cfg.skin > 0 ? cfg.skin : 0.1 * kD,
                 cfg.skin > 0 ? "" : " (engine default: 0.2 x median radius)",
                 cfg.synchronised ? "synchronised (Vyas et al.)" : "unsynchronised (LIGGGHTS)");
@@ -789,7 +784,6 @@ int main(int argc, char** argv) {
       j["dt_s"] = e.config().dt;
       j["force_scheme"] = e.pair_once() ? "pair-once" : "gather";
       j["synchronised"] = e.config().synchronised;
-      j["gather_lanes"] = e.config().gather_lanes;
       j["skin_m"] = e.config().skin;
       j["read_data"] = read_path;
       j["settle_steps"] = settle_steps;

@@ -153,60 +153,9 @@ struct GatherLarge {
   }
 };
 
-// The bed rows by vector lanes (ForceParams::gather_lanes = W > 1): team thread r of team l
-// takes row l x team_size + r; its W lanes evaluate a tile of W slots at once into the thread's
-// scratch (the vector loop ends with the lanes in step), then lane 0 adds the tile to the sums
-// in slot order: the one-thread kernel's order and arithmetic. Two tiles of scratch in turn, so
-// that lanes already at tile t + 1 never overwrite what lane 0 still reads of tile t (they meet
-// lane 0 at the end of tile t + 1's vector loop before they write tile t + 2).
 template <bool Sync, bool Advance>
-struct GatherLanes {
-  using Team = Kokkos::TeamPolicy<ExecSpace>::member_type;
-  using Scratch = Kokkos::View<double* [6], Kokkos::LayoutRight, ExecSpace::scratch_memory_space, Kokkos::MemoryUnmanaged>;
-  GatherForces<Sync, Advance> g;
-  index_t n;
-  int lanes;
-
-  KOKKOS_INLINE_FUNCTION void operator()(const Team& team) const {
-    Scratch buf(team.thread_scratch(0), 2 * lanes);
-    const index_t i = team.league_rank() * team.team_size() + team.team_rank();
-    if (i >= n) return;
-    const Side a = g.law.side(i);
-    if (a.r > g.law.geom(a.sys).r_large) return;  // GatherLarge
-    Vec3 force, torque;  // the sums, on lane 0
-    const slot_t begin = g.offset(i), end = g.offset(i + 1);
-    int base = 0;
-    for (slot_t t0 = begin; t0 < end; t0 += lanes, base = lanes - base) {
-      const int len = end - t0 < lanes ? static_cast<int>(end - t0) : lanes;
-      Kokkos::parallel_for(Kokkos::ThreadVectorRange(team, len), [&](int q) {
-        Vec3 fq, tq;
-        g.slot(a, t0 + q, fq, tq);
-        buf(base + q, 0) = fq.x, buf(base + q, 1) = fq.y, buf(base + q, 2) = fq.z;
-        buf(base + q, 3) = tq.x, buf(base + q, 4) = tq.y, buf(base + q, 5) = tq.z;
-      });
-      Kokkos::single(Kokkos::PerThread(team), [&]() {
-        for (int q = 0; q < len; ++q) {
-          force += Vec3(buf(base + q, 0), buf(base + q, 1), buf(base + q, 2));
-          torque += Vec3(buf(base + q, 3), buf(base + q, 4), buf(base + q, 5));
-        }
-      });
-    }
-    Kokkos::single(Kokkos::PerThread(team), [&]() { g.finish(a, i, force, torque); });
-  }
-};
-
-template <bool Sync, bool Advance>
-void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n, const CellBins& bins, int lanes) {
-  if (lanes <= 1) {
-    Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
-  } else {
-    using Lanes = GatherLanes<Sync, Advance>;
-    const bool host = Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible;
-    const int rows = host ? 1 : (128 / lanes > 1 ? 128 / lanes : 1);  // rows per team (a block of 128 lanes)
-    Kokkos::TeamPolicy<ExecSpace> policy((n + rows - 1) / rows, rows, lanes);
-    policy.set_scratch_size(0, Kokkos::PerThread(Lanes::Scratch::shmem_size(2 * lanes)));
-    Kokkos::parallel_for("segforce::compute_forces", policy, Lanes{kernel, n, lanes});
-  }
+void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n, const CellBins& bins) {
+  Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
   if (bins.nlarge == 0) return;
   using Large = GatherLarge<Sync, Advance>;
   Kokkos::TeamPolicy<ExecSpace> policy = large_row_policy(bins.nlarge);
@@ -338,18 +287,17 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
   auto idx = list.idx;
   auto hist = list.xi;
   const bool advance = advance_springs;
-  const int lanes = params.gather_lanes;
 
   const index_t n = state.size();
   if (pairs == nullptr) {
     if (params.synchronised && advance)
-      gather_forces(GatherForces<true, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins, lanes);
+      gather_forces(GatherForces<true, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
     else if (params.synchronised)
-      gather_forces(GatherForces<true, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins, lanes);
+      gather_forces(GatherForces<true, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
     else if (advance)
-      gather_forces(GatherForces<false, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins, lanes);
+      gather_forces(GatherForces<false, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
     else
-      gather_forces(GatherForces<false, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins, lanes);
+      gather_forces(GatherForces<false, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
     return false;
   }
 

@@ -68,24 +68,9 @@ void springs_to_slots(const NeighborList& list, const PairBuffer& pairs);
 
 // The time step is not here: each system has its own (SystemGeometry::dt), which the law's
 // synchronised split and spring advance use for the particles of that system.
-// The gather scheme's vector lanes per bed row (EngineConfig::gather_lanes): 1 is one thread per
-// row, walking its slots in order (the host backends' way); W > 1 spreads a row's slots over W
-// lanes of a team thread, which evaluate W slots at once, and lane 0 adds them in slot order,
-// so the forces are bitwise the same for every W. On a GPU the lanes read a row's contiguous
-// slots (indices, springs) together instead of one thread per row reading rows far apart.
-// 0 (automatic) is 1 on host backends and kDeviceGatherLanes on device backends
-// (bench/RESULTS.md, "Bed rows by vector lanes").
-constexpr int kDeviceGatherLanes = 8;
-inline int default_gather_lanes() {
-  return Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible ? 1 : kDeviceGatherLanes;
-}
-// Whether `lanes` is one the kernels take: 0 (automatic) or a power of two up to 32.
-inline bool valid_gather_lanes(int lanes) { return lanes == 0 || (lanes > 0 && lanes <= 32 && (lanes & (lanes - 1)) == 0); }
-
 struct ForceParams {
   MaterialTable materials;
   bool synchronised = true;
-  int gather_lanes = 1;  // resolved: >= 1 (see default_gather_lanes)
 };
 
 // `pairs` null: the gather scheme; else the pair-once scheme (needs build_pair_links, a buffer for

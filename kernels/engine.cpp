@@ -50,10 +50,6 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   if (!(config_.dt > 0) || !std::isfinite(config_.dt)) throw std::invalid_argument("Engine: dt must be > 0");
   force_params_.materials = materials;
   force_params_.synchronised = config_.synchronised;
-  if (!valid_gather_lanes(config_.gather_lanes))
-    throw std::invalid_argument("Engine: gather_lanes = " + std::to_string(config_.gather_lanes) +
-                                ": allowed 0 (automatic) or a power of two up to 32");
-  force_params_.gather_lanes = config_.gather_lanes == 0 ? default_gather_lanes() : config_.gather_lanes;
   const ForceScheme scheme =
       config_.force_scheme == ForceScheme::automatic ? default_force_scheme() : config_.force_scheme;
   pair_once_ = scheme == ForceScheme::pair_once;

@@ -29,9 +29,6 @@ struct EngineConfig {
   // Either way the list holds every touching pair and the trajectory is the same; the frame
   // rebuilds a sheared cell less often.
   bool sheared_frame = true;
-  // The gather scheme's vector lanes per bed row (contact_forces.hpp, default_gather_lanes):
-  // 0 automatic, else a power of two up to 32. The forces are bitwise the same for every value.
-  int gather_lanes = 0;
 };
 
 struct ParticleSpec {

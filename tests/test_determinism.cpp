@@ -351,45 +351,6 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
   EXPECT_GT(gather.rebuild_count(), 2);
 }
 
-// The gather scheme's bed rows by vector lanes (EngineConfig::gather_lanes, contact_forces.hpp)
-// add each row's slots in slot order whatever the lanes: reference, the one-thread-per-row
-// kernel (lanes = 1), bit for bit, through rebuilds, in a batch with a lid, an intruder (whose
-// row the large kernel sums) and a gas. Rows longer than the lanes take several tiles, the last
-// one partial; the host backends run the lanes one after the other, a GPU at once.
-TEST(ForceSchemes, GatherLanesEqualOneThreadPerRowBitwise) {
-  std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), gas_system()};
-  const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
-  EngineConfig cfg;
-  cfg.dt = 1e-5;
-  cfg.skin = 2e-4;
-  cfg.force_scheme = ForceScheme::gather;
-  cfg.gather_lanes = 1;
-  Engine one(cfg, mats, specs);
-  std::vector<Engine> lanes;
-  for (const int w : {2, 4, 32}) {
-    cfg.gather_lanes = w;
-    lanes.emplace_back(cfg, mats, specs);
-  }
-  for (int chunk = 0; chunk < 2; ++chunk) {
-    one.run(400);
-    const EngineState ref = one.save();
-    EXPECT_GT(ref.springs.size() / 3, 20u) << "too few contacts with history";
-    for (Engine& e : lanes) {
-      e.run(400);
-      EXPECT_TRUE(test::same_bits(ref, e.save())) << e.config().gather_lanes << " lanes, after " << e.step_count()
-                                                  << " steps";
-    }
-  }
-  // Rows of more than two tiles of 2 lanes (the tiles' two scratch halves taken in turn, the last
-  // tile partial).
-  const NeighborList& list = one.neighbors();
-  auto off = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.offset);
-  slot_t longest = 0;
-  for (std::size_t i = 0; i + 1 < off.extent(0); ++i) longest = std::max(longest, off(i + 1) - off(i));
-  EXPECT_GT(longest, 4);
-  EXPECT_GT(one.rebuild_count(), 2);
-}
-
 // Reference: the documented meaning of `automatic` (docs/case-format.md, numerics.force_scheme):
 // pair-once on CPU builds, which is what the tests run on (OpenMP), gather on GPU builds (where
 // pair-once measured 2.5 times slower: bench/RESULTS.md); gather whenever asked.

@@ -44,26 +44,6 @@ TEST(EngineInput, ASystemsOwnTimeStepMustBePositiveOrZero) {
   EXPECT_EQ(engine_error(s), "");
 }
 
-TEST(EngineInput, GatherLanesMustBeAutomaticOrAPowerOfTwoUpTo32) {
-  SystemSpec s = open_box(0.1, -0.05, 0.1);
-  s.particles.push_back(sphere(Vec3(0, 0, 0), Vec3(), 0.001, 2500));
-  auto error = [&](int lanes) {
-    try {
-      EngineConfig cfg;
-      cfg.gather_lanes = lanes;
-      Engine e(cfg, MaterialTable({Material{}}), {s});
-    } catch (const std::exception& ex) {
-      return std::string(ex.what());
-    }
-    return std::string();
-  };
-  for (const int bad : {-1, 3, 6, 64})
-    EXPECT_NE(error(bad).find("gather_lanes = " + std::to_string(bad) + ": allowed 0 (automatic) or a power of two up to 32"),
-              std::string::npos)
-        << bad << ": " << error(bad);
-  for (const int good : {0, 1, 2, 4, 8, 16, 32}) EXPECT_EQ(error(good), "") << good;
-}
-
 TEST(EngineInput, BoxTooShortForThreeCells) {
   SystemSpec s = open_box(0.005, -0.05, 0.1);  // 2.3 cells of 2 r + skin for r = 1 mm
   s.particles.push_back(sphere(Vec3(0, 0, 0), Vec3(), 0.001, 2500));

@@ -490,17 +490,4 @@ TEST(ShearCase, ForceSchemeIsOneOfTheEngineSchemes) {
   EXPECT_THROW(segforce::force_scheme_of("pair"), std::invalid_argument);
 }
 
-TEST(ShearCase, GatherLanesAreAutomaticOrAPowerOfTwoUpTo32) {
-  for (const char* bad : {"3", "64", "-1"}) {
-    const std::string e = shear_error_of(kSmallBox + "[numerics]\ngather_lanes = " + bad + "\n", "lanes");
-    EXPECT_NE(e.find("numerics.gather_lanes"), std::string::npos) << bad << ": " << e;
-  }
-  const std::string e = shear_error_of(kSmallBox + "[numerics]\ngather_lanes = 6\n", "lanes");
-  EXPECT_NE(e.find("allowed 0 (automatic), 1, 2, 4, 8, 16, 32"), std::string::npos) << e;
-  CaseReader ok = CaseReader::from_string(kSmallBox + "[numerics]\ngather_lanes = 16\n", "ok.toml");
-  const segforce::ShearCase c = segforce::read_shear_case(ok);
-  EXPECT_EQ(c.gather_lanes, 16);
-  EXPECT_EQ(segforce::engine_config(c).gather_lanes, 16);
-}
-
 }  // namespace

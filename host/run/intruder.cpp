@@ -291,7 +291,7 @@ struct Measurement {
 
 bool can_share_measurement(const ShearCase& a, const ShearCase& b) {
   return a.skin_d * a.bed.d == b.skin_d * b.bed.d && a.force_scheme == b.force_scheme &&
-         a.sheared_frame == b.sheared_frame && a.gather_lanes == b.gather_lanes && same_material(a.material, b.material);
+         a.sheared_frame == b.sheared_frame && same_material(a.material, b.material);
 }
 
 bool can_share_engine(const ShearCase& a, const ShearCase& b) {

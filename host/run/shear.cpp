@@ -30,7 +30,6 @@ EngineConfig engine_config(const ShearCase& c) {
   cfg.skin = c.skin_d * c.bed.d;
   cfg.force_scheme = c.force_scheme;
   cfg.sheared_frame = c.sheared_frame;
-  cfg.gather_lanes = c.gather_lanes;
   return cfg;
 }
 
@@ -73,9 +72,6 @@ ShearCase read_shear_case(CaseReader& r) {
   c.force_scheme =
       force_scheme_of(r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once"}));
   c.sheared_frame = r.boolean("numerics", "sheared_frame", true);
-  c.gather_lanes = static_cast<int>(r.integer("numerics", "gather_lanes", 0, 0, 32));
-  if (!valid_gather_lanes(c.gather_lanes))
-    r.fail("numerics.gather_lanes", "= " + std::to_string(c.gather_lanes) + ": allowed 0 (automatic), 1, 2, 4, 8, 16, 32");
   c.slab_d = r.number("numerics", "slab", 1.0, "d", Range::closed(0.05, 100));
   c.bulk_margin_d = r.number("numerics", "bulk_margin", 3.0, "d", Range::nonnegative());
   c.files = read_output_options(r);

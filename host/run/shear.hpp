@@ -42,9 +42,6 @@ struct ShearCase {
   // numerics.sheared_frame: the rebuild test measures displacements from the lid's affine field
   // (EngineConfig::sheared_frame; the same trajectory, fewer rebuilds)
   bool sheared_frame = true;
-  // numerics.gather_lanes: the gather scheme's vector lanes per bed row (EngineConfig::gather_lanes;
-  // speed only, the forces are bitwise the same): 0 automatic, or 1, 2, 4, 8, 16, 32
-  int gather_lanes = 0;
   double slab_d = 1.0;        // profile slab height, d
   double bulk_margin_d = 3.0; // bulk region: this far from either wall, d
   OutputOptions files;        // [output]: snapshots, checkpoints; restart and stop time from the CLI
