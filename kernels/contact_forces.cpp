@@ -78,6 +78,10 @@ struct GatherForces {
   Vec3View hist, f, t;
   ByteView mobility, flags;
   ControlView control;
+  // The fused second half kick (compute_forces): into these, when `kick`.
+  bool kick = false;
+  Vec3View v_out, w_out;
+  ScalarView inertia;
 
   // Slot k of i: adds the pair's force and torque on i (nothing for a pair apart or wall
   // against wall) and advances the spring.
@@ -102,6 +106,13 @@ struct GatherForces {
     if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, a.v, flags(i));
     store(f, i, force);
     store(t, i, torque);
+    if (!kick) return;
+    if (a.mob == MOBILE) {
+      half_kick_into(v_out, w_out, i, a.v, a.w, 0.5 * a.dt, a.m, inertia(i), force, torque);
+    } else {
+      store(v_out, i, a.v);
+      store(w_out, i, a.w);
+    }
   }
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
@@ -272,7 +283,8 @@ void springs_to_slots(const NeighborList& list, const PairBuffer& pairs) {
 
 bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
                     const GeometryView& geom, const ControlView& control, const ForceParams& params,
-                    bool advance_springs, const PairBuffer* pairs, bool fuse_kick) {
+                    bool advance_springs, const PairBuffer* pairs, bool fuse_kick, const Vec3View& v_out,
+                    const Vec3View& w_out) {
   const PairLaw law{state.x,        state.v,        state.w,      state.radius, state.mass,
                     state.material, state.mobility, state.system, geom,         params.materials};
   auto x = state.x;
@@ -290,15 +302,24 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
 
   const index_t n = state.size();
   if (pairs == nullptr) {
+    const bool kick = fuse_kick && static_cast<index_t>(v_out.extent(0)) == n &&
+                      static_cast<index_t>(w_out.extent(0)) == n;
+    const auto inertia = state.inertia;
+    const auto run = [&](auto sync, auto adv) {  // std::integral_constant<bool, ...>: the kernel's flags
+      gather_forces(GatherForces<decltype(sync)::value, decltype(adv)::value>{law, offset, idx, hist, f, t, mobility,
+                                                                             flags, control, kick, v_out, w_out,
+                                                                             inertia},
+                    n, bins);
+    };
     if (params.synchronised && advance)
-      gather_forces(GatherForces<true, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
+      run(std::true_type(), std::true_type());
     else if (params.synchronised)
-      gather_forces(GatherForces<true, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
+      run(std::true_type(), std::false_type());
     else if (advance)
-      gather_forces(GatherForces<false, true>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
+      run(std::false_type(), std::true_type());
     else
-      gather_forces(GatherForces<false, false>{law, offset, idx, hist, f, t, mobility, flags, control}, n, bins);
-    return false;
+      run(std::false_type(), std::false_type());
+    return kick;
   }
 
   // Pair-once: 1. each pair from its owner (the lower gid: a suffix of its slots), into the

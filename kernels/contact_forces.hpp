@@ -75,14 +75,19 @@ struct ForceParams {
 
 // `pairs` null: the gather scheme; else the pair-once scheme (needs build_pair_links, a buffer for
 // list.slots / 2 pairs whose springs springs_to_rows has filled; it reads and advances the
-// springs there and leaves list.xi as it was). With `fuse_kick` the pair-once scheme also does
-// the second half kick (kernels/integrate.hpp, each particle's system's dt) in its gather pass,
-// each particle's as soon as its force is summed; the gather scheme cannot (its kernel reads the
-// partners' velocities). Returns whether it kicked. `bins` names the large particles (those
-// of the last sort_by_cell), whose rows the gather scheme sums with a team each.
+// springs there and leaves list.xi as it was). With `fuse_kick` the kernels also do the second
+// half kick (kernels/integrate.hpp, each particle's system's dt), each particle's as soon as its
+// force is summed: the pair-once scheme in place in its gather pass (the pair pass before has
+// read every velocity); the gather scheme, whose kernel reads the partners' velocities while
+// others are summed, into `v_out` and `w_out` (every particle's: the kicked velocities of the
+// mobile ones, the others' as they are), which the caller then swaps with state.v and state.w;
+// without them (size other than the state's) it does not kick. Returns whether it kicked.
+// `bins` names the large particles (those of the last sort_by_cell), whose rows the gather
+// scheme sums with a team each.
 bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
                     const GeometryView& geom, const ControlView& control, const ForceParams& params,
-                    bool advance_springs = true, const PairBuffer* pairs = nullptr, bool fuse_kick = false);
+                    bool advance_springs = true, const PairBuffer* pairs = nullptr, bool fuse_kick = false,
+                    const Vec3View& v_out = Vec3View(), const Vec3View& w_out = Vec3View());
 
 // Reduced mass of a pair: the mobile particle's mass against a frozen or rigid partner.
 KOKKOS_INLINE_FUNCTION double pair_mass(double mi, double mj, std::uint8_t mob_i, std::uint8_t mob_j) {

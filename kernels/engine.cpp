@@ -6,6 +6,7 @@
 #include <limits>
 #include <sstream>
 #include <stdexcept>
+#include <utility>
 
 namespace segforce {
 
@@ -154,6 +155,10 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
 
   state_.allocate(n);
   scratch_.allocate(n);
+  if (!pair_once_) {  // the gather scheme's fused kick writes the velocities here (compute_forces)
+    v_next_ = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::Engine::v_next"), n);
+    w_next_ = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::Engine::w_next"), n);
+  }
   bins_.ncells = geom_host_.back().cell_begin + geom_host_.back().ncell[0] * geom_host_.back().ncell[1] *
                                                      geom_host_.back().ncell[2];
   bins_.cell_start = IndexView("segforce::CellBins::cell_start", bins_.ncells + 1);
@@ -254,12 +259,16 @@ void Engine::reset_frames() {
 }
 
 void Engine::step() {
-  const double worst = kick_drift(state_, geom_, control_, bins_.x_build, frames_, frame_read_);
+  const double worst = kick_drift(state_, geom_, control_, bins_.x_build, frames_, frame_read_, drift_scratch_);
   frame_read_ ^= 1;
   if (worst > config_.skin) rebuild();
   if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(),
-                      /*fuse_kick=*/true))
+                      /*fuse_kick=*/true, v_next_, w_next_)) {
     kick(state_, geom_);
+  } else if (!pair_once_) {  // the gather scheme kicked into the other velocity buffers
+    std::swap(state_.v, v_next_);
+    std::swap(state_.w, w_next_);
+  }
   if (pair_once_) springs_in_slots_ = false;
   ++step_;
 }
@@ -676,7 +685,7 @@ std::size_t Engine::device_bytes() const {
   return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
          bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) +
-         bytes(index_of_gid_) + bytes(frames_);
+         bytes(index_of_gid_) + bytes(frames_) + bytes(v_next_) + bytes(w_next_) + bytes(drift_scratch_);
 }
 
 }  // namespace segforce

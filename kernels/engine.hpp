@@ -200,6 +200,8 @@ class Engine {
   ReductionPlan all_plan_, rigid_plan_, frozen_plan_, tether_plan_;
   DriftFrameView frames_;  // per system; shift[frame_read_] is the wall's displacement so far
   int frame_read_ = 0;
+  ScalarView drift_scratch_;  // kick_drift's per-team maxima (sized there)
+  Vec3View v_next_, w_next_;  // gather scheme: the kicked velocities, swapped with state_.v, .w each step
   void reset_frames();     // at each rebuild: D = 0, H from the new rebuild positions
   long step_ = 0, rebuilds_ = 0;
 };

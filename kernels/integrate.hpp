@@ -36,8 +36,17 @@ using DriftFrameView = Kokkos::View<DriftFrame*, MemSpace>;
 // of their system (DriftFrame): the engine rebuilds when it exceeds the skin. `parity` selects
 // the frames' shift read (D before this step); the first particle of each system writes
 // D + dt v_rigid into the other one.
+// The reduction is in two stages: a team of kDriftTeam particles (one thread each on a device;
+// one thread walking them on the host) takes the largest of its particles into `block_worst`
+// (resized on first use, kept between calls), then the blocks' largest is taken. A maximum is
+// exact in any order, so the result is the same bits as one reduction over the particles; a
+// single RangePolicy reduction was a grid of at most one block per thread of a block (Kokkos 3.4's
+// CUDA reduction), too few threads in flight to stream the state (2.6x the time of kick on an
+// H100; bench/RESULTS.md, "kick_drift's reduction").
+constexpr int kDriftTeam = 256;
 double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control,
-                  const Vec3View& x_build, const DriftFrameView& frames, int parity);
+                  const Vec3View& x_build, const DriftFrameView& frames, int parity,
+                  ScalarView& block_worst);
 
 // v += dt/2 a, w += dt/2 alpha with the new forces, dt each particle's system's.
 void kick(const ParticleState& state, const GeometryView& geom);
@@ -54,6 +63,20 @@ KOKKOS_INLINE_FUNCTION void half_kick(const Vec3View& v, const Vec3View& w, inde
   for (int a = 0; a < 3; ++a) {
     v(i, a) += half * inv_m * fa[a];
     w(i, a) += half * inv_i * ta[a];
+  }
+}
+
+// The same kick from velocities (v_i, w_i) into (v_out, w_out) at i: the bits half_kick leaves.
+KOKKOS_INLINE_FUNCTION void half_kick_into(const Vec3View& v_out, const Vec3View& w_out, index_t i, const Vec3& v_i,
+                                           const Vec3& w_i, double half, double mass, double inertia,
+                                           const Vec3& force, const Vec3& torque) {
+  const double inv_m = 1.0 / mass;
+  const double inv_i = 1.0 / inertia;
+  const double fa[3] = {force.x, force.y, force.z}, ta[3] = {torque.x, torque.y, torque.z};
+  const double va[3] = {v_i.x, v_i.y, v_i.z}, wa[3] = {w_i.x, w_i.y, w_i.z};
+  for (int a = 0; a < 3; ++a) {
+    v_out(i, a) = va[a] + half * inv_m * fa[a];
+    w_out(i, a) = wa[a] + half * inv_i * ta[a];
   }
 }
 
