@@ -42,7 +42,7 @@ using DriftFrameView = Kokkos::View<DriftFrame*, MemSpace>;
 // exact in any order, so the result is the same bits as one reduction over the particles; a
 // single RangePolicy reduction was a grid of at most one block per thread of a block (Kokkos 3.4's
 // CUDA reduction), too few threads in flight to stream the state (2.6x the time of kick on an
-// H100; bench/RESULTS.md, "kick_drift's reduction").
+// H200; bench/RESULTS.md, "Where phase B's time goes").
 constexpr int kDriftTeam = 256;
 double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control,
                   const Vec3View& x_build, const DriftFrameView& frames, int parity,
