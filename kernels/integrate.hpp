@@ -51,22 +51,12 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
 // v += dt/2 a, w += dt/2 alpha with the new forces, dt each particle's system's.
 void kick(const ParticleState& state, const GeometryView& geom);
 
-// The second half kick of one mobile particle from its new force and torque: the arithmetic of
-// kick(), shared with the pair-once gather, which kicks each particle as soon as its force is
-// summed (the same bits as kick() after it).
-KOKKOS_INLINE_FUNCTION void half_kick(const Vec3View& v, const Vec3View& w, index_t i, double half, double mass,
-                                      double inertia, const Vec3& force, const Vec3& torque) {
-  const double inv_m = 1.0 / mass;
-  const double inv_i = 1.0 / inertia;
-  const double fa[3] = {force.x, force.y, force.z};
-  const double ta[3] = {torque.x, torque.y, torque.z};
-  for (int a = 0; a < 3; ++a) {
-    v(i, a) += half * inv_m * fa[a];
-    w(i, a) += half * inv_i * ta[a];
-  }
-}
-
-// The same kick from velocities (v_i, w_i) into (v_out, w_out) at i: the bits half_kick leaves.
+// The second half kick of one mobile particle from its new force and torque, one arithmetic for
+// kick() and the fused kick of both force schemes (which kick each particle as soon as its force
+// is summed: the same bits as kick() after them). (kick_drift writes the same arithmetic out for
+// its first half: through half_kick its integration ran about 7 % slower on the CPU.) half_kick_into
+// writes the kicked velocities, from (v_i, w_i), into (v_out, w_out) (the gather scheme's fused
+// kick); half_kick kicks in place.
 KOKKOS_INLINE_FUNCTION void half_kick_into(const Vec3View& v_out, const Vec3View& w_out, index_t i, const Vec3& v_i,
                                            const Vec3& w_i, double half, double mass, double inertia,
                                            const Vec3& force, const Vec3& torque) {
@@ -78,6 +68,10 @@ KOKKOS_INLINE_FUNCTION void half_kick_into(const Vec3View& v_out, const Vec3View
     v_out(i, a) = va[a] + half * inv_m * fa[a];
     w_out(i, a) = wa[a] + half * inv_i * ta[a];
   }
+}
+KOKKOS_INLINE_FUNCTION void half_kick(const Vec3View& v, const Vec3View& w, index_t i, double half, double mass,
+                                      double inertia, const Vec3& force, const Vec3& torque) {
+  half_kick_into(v, w, i, load(v, i), load(w, i), half, mass, inertia, force, torque);
 }
 
 }  // namespace segforce

@@ -126,21 +126,43 @@ std::map<std::string, ProfileEntry> KernelProfile::kernels_within(const std::str
 }
 double KernelProfile::wall_seconds() const { return since(g_live->start); }
 
+namespace {
+
+// Entries by time, longest first, and their total time.
+std::vector<std::pair<std::string, ProfileEntry>> by_time(const std::map<std::string, ProfileEntry>& m) {
+  std::vector<std::pair<std::string, ProfileEntry>> v(m.begin(), m.end());
+  std::sort(v.begin(), v.end(), [](const auto& a, const auto& b) { return a.second.seconds > b.second.seconds; });
+  return v;
+}
+double total_seconds(const std::vector<std::pair<std::string, ProfileEntry>>& v) {
+  double sum = 0;
+  for (const auto& e : v) sum += e.second.seconds;
+  return sum;
+}
+double percent(double s, double span) { return span > 0 ? 100 * s / span : 0.0; }
+// A row of launches: count, seconds, % of `span`, us per launch.
+std::string entry_row(const std::string& name, const ProfileEntry& e, double span) {
+  return format("  %-48s %10ld %11.4f %7.2f %11.2f", name.c_str(), e.count, e.seconds, percent(e.seconds, span),
+                e.count ? 1e6 * e.seconds / e.count : 0.0);
+}
+// A row of a total: seconds and % of `span`.
+std::string total_row(const char* label, double seconds, double span) {
+  return format("  %-48s %10s %11.4f %7.2f\n", label, "", seconds, percent(seconds, span));
+}
+
+}  // namespace
+
 std::string KernelProfile::report(std::size_t rows) const {
   const double wall = wall_seconds();
-  std::vector<std::pair<std::string, ProfileEntry>> k(g_live->kernels.begin(), g_live->kernels.end());
-  std::sort(k.begin(), k.end(), [](const auto& a, const auto& b) { return a.second.seconds > b.second.seconds; });
-  double in_kernels = 0;
-  for (const auto& e : k) in_kernels += e.second.seconds;
-  auto pct = [wall](double s) { return wall > 0 ? 100 * s / wall : 0.0; };
+  const auto k = by_time(g_live->kernels);
+  const double in_kernels = total_seconds(k);
   std::string out = format("profile (fenced; %.3f s of wall time)\n", wall);
   out += format("  %-48s %10s %11s %7s %11s\n", "kernel", "launches", "seconds", "% wall", "us/launch");
   ProfileEntry rest;
   for (std::size_t i = 0; i < k.size(); ++i) {
     const ProfileEntry& e = k[i].second;
     if (i < rows) {
-      out += format("  %-48s %10ld %11.4f %7.2f %11.2f\n", k[i].first.c_str(), e.count, e.seconds, pct(e.seconds),
-                    e.count ? 1e6 * e.seconds / e.count : 0.0);
+      out += entry_row(k[i].first, e, wall) + "\n";
     } else {
       rest.count += e.count;
       rest.seconds += e.seconds;
@@ -148,39 +170,29 @@ std::string KernelProfile::report(std::size_t rows) const {
   }
   if (rest.count)
     out += format("  %-48s %10ld %11.4f %7.2f\n", format("(%zu more kernels)", k.size() - rows).c_str(), rest.count,
-                  rest.seconds, pct(rest.seconds));
+                  rest.seconds, percent(rest.seconds, wall));
   const ProfileEntry& c = g_live->copies;
-  out += format("  %-48s %10ld %11.4f %7.2f %11.2f  (%.3g MB)\n", "deep copies", c.count, c.seconds, pct(c.seconds),
-                c.count ? 1e6 * c.seconds / c.count : 0.0, c.bytes / 1e6);
-  out += format("  %-48s %10s %11.4f %7.2f\n", "kernels, all", "", in_kernels, pct(in_kernels));
-  out += format("  %-48s %10s %11.4f %7.2f\n", "outside kernels and copies (host)", "", wall - in_kernels - c.seconds,
-                pct(wall - in_kernels - c.seconds));
+  out += entry_row("deep copies", c, wall) + format("  (%.3g MB)\n", c.bytes / 1e6);
+  out += total_row("kernels, all", in_kernels, wall);
+  out += total_row("outside kernels and copies (host)", wall - in_kernels - c.seconds, wall);
   for (const auto& [name, e] : g_live->regions)
-    out += format("  region %-41s %10ld %11.4f %7.2f %11.2f  (inclusive)\n", name.c_str(), e.count, e.seconds,
-                  pct(e.seconds), e.count ? 1e6 * e.seconds / e.count : 0.0);
+    out += entry_row("region " + name, e, wall) + "  (inclusive)\n";
   // Each outermost region that holds a tenth of the wall or more (a run's phases) on its own:
   // its kernels, in % of the region's time.
   for (const auto& [name, ks] : g_live->kernels_in) {
     const auto reg = g_live->regions.find(name);
     if (reg == g_live->regions.end() || reg->second.seconds < 0.1 * wall) continue;
     const double span = reg->second.seconds;
-    std::vector<std::pair<std::string, ProfileEntry>> v(ks.begin(), ks.end());
-    std::sort(v.begin(), v.end(), [](const auto& a, const auto& b) { return a.second.seconds > b.second.seconds; });
-    double sum = 0;
-    for (const auto& e : v) sum += e.second.seconds;
+    const auto v = by_time(ks);
+    const double sum = total_seconds(v);
     const auto cp = g_live->copies_in.find(name);
     const double copy_s = cp == g_live->copies_in.end() ? 0.0 : cp->second.seconds;
     out += format("within region %s (%.3f s):\n", name.c_str(), span);
-    const std::size_t shown = std::min<std::size_t>(v.size(), 12);
-    for (std::size_t i = 0; i < shown; ++i) {
-      const ProfileEntry& e = v[i].second;
-      out += format("  %-48s %10ld %11.4f %7.2f %11.2f\n", v[i].first.c_str(), e.count, e.seconds,
-                    100 * e.seconds / span, e.count ? 1e6 * e.seconds / e.count : 0.0);
-    }
-    out += format("  %-48s %10s %11.4f %7.2f\n", "kernels, all", "", sum, 100 * sum / span);
-    out += format("  %-48s %10s %11.4f %7.2f\n", "deep copies", "", copy_s, 100 * copy_s / span);
-    out += format("  %-48s %10s %11.4f %7.2f\n", "outside kernels and copies (host)", "", span - sum - copy_s,
-                  100 * (span - sum - copy_s) / span);
+    for (std::size_t i = 0; i < std::min<std::size_t>(v.size(), 12); ++i)
+      out += entry_row(v[i].first, v[i].second, span) + "\n";
+    out += total_row("kernels, all", sum, span);
+    out += total_row("deep copies", copy_s, span);
+    out += total_row("outside kernels and copies (host)", span - sum - copy_s, span);
   }
   return out;
 }
