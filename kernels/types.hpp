@@ -56,7 +56,10 @@ enum ParticleFlag : std::uint8_t {
 
 template <class T>
 using View1 = Kokkos::View<T*, MemSpace>;
-using Vec3View = Kokkos::View<double* [3], MemSpace>;
+// Three doubles of a particle (or a slot) side by side on every backend: a partner's position,
+// velocity or spring is one 24-byte record, not three loads from three arrays (the default
+// layout of a device is LayoutLeft).
+using Vec3View = Kokkos::View<double* [3], Kokkos::LayoutRight, MemSpace>;
 using ScalarView = Kokkos::View<double*, MemSpace>;
 using IndexView = Kokkos::View<index_t*, MemSpace>;
 using SlotView = Kokkos::View<slot_t*, MemSpace>;
