@@ -1,5 +1,6 @@
 #pragma once
-// Device-resident particle state (structure of arrays) and the per-system records of a batch.
+// Device-resident particle state (structure of arrays; a three-vector's components side by side,
+// Vec3View in types.hpp) and the per-system records of a batch.
 //
 // Particles of system s occupy the contiguous index range [begin, end) of that system, for
 // the whole run: sorting only reorders particles inside their system's range, so per-system
