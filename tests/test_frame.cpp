@@ -109,6 +109,23 @@ TEST(NeighborFrame, ABatchRebuildsAtTheFirstSystemsNeed) {
   EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, 0, false, 2 * U), sheared_layers(6, 0)}, true), N / p2);
 }
 
+TEST(NeighborFrame, EachSystemsFrameAdvancesByItsOwnTimeStep) {
+  // The second system steps with twice the engine's dt (SystemSpec::dt): its layers and its lid
+  // move twice as far per step, and so must its frame, D += dt_s U. The batch then rebuilds at
+  // that system's period, half the first's. A frame advanced by the engine's dt or by another
+  // system's would leave the fast system's layers a residual that grows every step (|rho| =
+  // n dt U z / H at height z: 2 |rho| passes the skin in about 40 steps) and rebuild far sooner.
+  const long N = 2000;
+  const long p1 = period(dt * U / H * (skin + 2 * r), skin), p2 = period(2 * dt * U / H * (skin + 2 * r), skin);
+  ASSERT_EQ(p1, 506);
+  ASSERT_EQ(p2, 253);
+  SystemSpec fast = sheared_layers(6, 0);
+  fast.dt = 2 * dt;
+  EXPECT_EQ(rebuilds_in(N, {fast}, true), N / p2);
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(6, 0), fast}, true), N / p2);
+  EXPECT_EQ(rebuilds_in(N, {fast, sheared_layers(6, 0)}, true), N / p2);
+}
+
 TEST(NeighborFrame, AWallTooCloseToTheBottomGetsNoFrame) {
   // A lid 1.5 d above the box bottom, below 2 (skin + r_1 + r_2) = 2.2 d, with spheres above it
   // moving at its speed: a frame would rebuild every ~14 steps; without one (b = 0) the rebuilds

@@ -72,9 +72,11 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
     const auto rebuild_alone = profile.kernels_within("segforce::Engine::rebuild");
     EXPECT_TRUE(rebuild_alone.count("segforce::build_neighbor_list::fill"));
     EXPECT_FALSE(rebuild_alone.count("segforce::compute_forces"));
-    if (regions.at("test::phase").seconds >= 0.1 * profiled) {
-      EXPECT_NE(text.find("within region test::phase"), std::string::npos) << text;
-    }
+    // The per-phase tables: an outermost region's when it holds the given share of the wall (a
+    // region's time lies within the profile's wall, so no region holds more than all of it).
+    const std::string all_phases = profile.report(3, 0.0), no_phase = profile.report(3, 1.01);
+    EXPECT_NE(all_phases.find("within region test::phase"), std::string::npos) << all_phases;
+    EXPECT_EQ(no_phase.find("within region"), std::string::npos) << no_phase;
   }
   // Removed with the profile: a new one may be made, and it starts from nothing.
   KernelProfile again;

@@ -152,7 +152,7 @@ std::string total_row(const char* label, double seconds, double span) {
 
 }  // namespace
 
-std::string KernelProfile::report(std::size_t rows) const {
+std::string KernelProfile::report(std::size_t rows, double phase_share) const {
   const double wall = wall_seconds();
   const auto k = by_time(g_live->kernels);
   const double in_kernels = total_seconds(k);
@@ -177,11 +177,11 @@ std::string KernelProfile::report(std::size_t rows) const {
   out += total_row("outside kernels and copies (host)", wall - in_kernels - c.seconds, wall);
   for (const auto& [name, e] : g_live->regions)
     out += entry_row("region " + name, e, wall) + "  (inclusive)\n";
-  // Each outermost region that holds a tenth of the wall or more (a run's phases) on its own:
-  // its kernels, in % of the region's time.
+  // Each outermost region that holds phase_share of the wall or more (a run's phases) on its
+  // own: its kernels, in % of the region's time.
   for (const auto& [name, ks] : g_live->kernels_in) {
     const auto reg = g_live->regions.find(name);
-    if (reg == g_live->regions.end() || reg->second.seconds < 0.1 * wall) continue;
+    if (reg == g_live->regions.end() || reg->second.seconds < phase_share * wall) continue;
     const double span = reg->second.seconds;
     const auto v = by_time(ks);
     const double sum = total_seconds(v);

@@ -37,9 +37,9 @@ class KernelProfile {
   std::map<std::string, ProfileEntry> kernels_within(const std::string& region) const;
   double wall_seconds() const;                                // since construction
   // The table: kernels by time (the first `rows`, then the rest summed), copies, regions,
-  // and the wall time outside kernels and copies; then, for each outermost region of a tenth
-  // of the wall or more, its own kernels, copies and host time.
-  std::string report(std::size_t rows = 25) const;
+  // and the wall time outside kernels and copies; then, for each outermost region holding
+  // `phase_share` of the wall or more (a run's phases), its own kernels, copies and host time.
+  std::string report(std::size_t rows = 25, double phase_share = 0.1) const;
 };
 
 // A named region for the profile (Kokkos::Profiling push/pop), closed on every way out of a scope.

@@ -5,26 +5,44 @@
 
 namespace segforce {
 
-Progress::Progress(double t_end, long particles, bool enabled)
-    : t_end_(t_end), particles_(particles), enabled_(enabled && isatty(STDERR_FILENO)),
-      start_(std::chrono::steady_clock::now()), last_(start_) {}
+namespace {
+double steady_seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+}  // namespace
 
-double Progress::elapsed_s() const {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+Progress::Progress(double t_end, long particles, bool enabled, Clock clock)
+    : t_end_(t_end), particles_(particles), enabled_(enabled && isatty(STDERR_FILENO)),
+      clock_(clock ? std::move(clock) : Clock(steady_seconds)), start_(clock_()), stretch_start_(start_), last_(start_) {}
+
+double Progress::elapsed_s() const { return clock_() - start_; }
+
+void Progress::begin_stretch(double t0, long particles) {
+  offset_ = t0;
+  particles_ = particles;
+  stretch_start_ = clock_();
+}
+
+ProgressReading Progress::reading(double t_sim, long steps_done) const {
+  const double now = clock_();
+  ProgressReading r;
+  r.t_sim = t_sim + offset_;
+  const double el = now - start_, stretch = now - stretch_start_;
+  r.steps_per_s = stretch > 0 ? steps_done / stretch : 0;
+  r.particle_steps_per_s = r.steps_per_s * static_cast<double>(particles_);
+  r.fraction = t_end_ > 0 ? r.t_sim / t_end_ : 0;
+  r.eta_s = r.fraction > 0 ? el * (1 - r.fraction) / r.fraction : 0;
+  return r;
 }
 
 void Progress::update(double t_sim, long steps_done) {
   if (!enabled_) return;
-  const auto now = std::chrono::steady_clock::now();
-  if (std::chrono::duration<double>(now - last_).count() < 0.5) return;
+  const double now = clock_();
+  if (now - last_ < 0.5) return;
   last_ = now;
-  t_sim += offset_;
-  const double el = elapsed_s();
-  const double sps = el > 0 ? steps_done / el : 0;
-  const double frac = t_end_ > 0 ? t_sim / t_end_ : 0;
-  const double eta = frac > 0 ? el * (1 - frac) / frac : 0;
-  std::fprintf(stderr, "\r  t = %.4f / %.4f s  %5.1f%%  %8.0f steps/s  %.3g particle-steps/s  ETA %6.0f s   ", t_sim,
-               t_end_, 100 * frac, sps, sps * particles_, eta);
+  const ProgressReading r = reading(t_sim, steps_done);
+  std::fprintf(stderr, "\r  t = %.4f / %.4f s  %5.1f%%  %8.0f steps/s  %.3g particle-steps/s  ETA %6.0f s   ", r.t_sim,
+               t_end_, 100 * r.fraction, r.steps_per_s, r.particle_steps_per_s, r.eta_s);
   std::fflush(stderr);
   printed_ = true;
 }

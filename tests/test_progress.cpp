@@ -1,0 +1,59 @@
+// The progress line's numbers (host/run/progress.hpp), on a clock the test sets. Reference: the
+// definitions: steps/s = the current stretch's steps over the wall time since it began,
+// particle-steps/s = that times the stretch's spheres, fraction = (offset + t_sim) / t_end, ETA =
+// the wall time so far times (1 - fraction) / fraction. A campaign batch runs its phase-A groups
+// and then phase B on engines of different sizes, each counting its steps from 0: the rates must
+// be the current engine's, not its steps over the batch's whole wall time and all its spheres.
+#include "host/run/progress.hpp"
+
+#include <gtest/gtest.h>
+
+namespace {
+
+using namespace segforce;
+
+TEST(Progress, OneStretchRatesFractionAndEta) {
+  double now = 100.0;
+  Progress p(1.0, 200, false, [&] { return now; });
+  now += 10.0;
+  const ProgressReading r = p.reading(0.25, 1000);
+  EXPECT_DOUBLE_EQ(r.t_sim, 0.25);
+  EXPECT_DOUBLE_EQ(r.fraction, 0.25);
+  EXPECT_DOUBLE_EQ(r.steps_per_s, 100.0);
+  EXPECT_DOUBLE_EQ(r.particle_steps_per_s, 2.0e4);
+  EXPECT_DOUBLE_EQ(r.eta_s, 30.0);
+  EXPECT_DOUBLE_EQ(p.elapsed_s(), 10.0);
+}
+
+TEST(Progress, EachStretchCountsItsOwnStepsAndSpheres) {
+  double now = 0.0;
+  Progress p(3.0, 999, false, [&] { return now; });  // 999: the batch's spheres, not any engine's
+  p.begin_stretch(0.0, 100);                          // phase-A group 1: 100 spheres
+  now = 10.0;
+  ProgressReading r = p.reading(1.0, 1000);
+  EXPECT_DOUBLE_EQ(r.steps_per_s, 100.0);
+  EXPECT_DOUBLE_EQ(r.particle_steps_per_s, 1.0e4);
+  p.begin_stretch(1.0, 50);  // the next engine: 50 spheres, its steps from 0, its clock from 1 s
+  now = 14.0;
+  r = p.reading(0.5, 200);
+  EXPECT_DOUBLE_EQ(r.t_sim, 1.5);
+  EXPECT_DOUBLE_EQ(r.fraction, 0.5);
+  EXPECT_DOUBLE_EQ(r.steps_per_s, 50.0);            // 200 steps in the stretch's 4 s, not in 14 s
+  EXPECT_DOUBLE_EQ(r.particle_steps_per_s, 2500.0); // over its 50 spheres
+  EXPECT_DOUBLE_EQ(r.eta_s, 14.0);                  // the whole run's wall time: half done in 14 s
+}
+
+TEST(Progress, NoWallTimeYetGivesZeroRatesNotInfinity) {
+  double now = 5.0;
+  Progress p(2.0, 10, false, [&] { return now; });
+  const ProgressReading r = p.reading(0.0, 0);
+  EXPECT_EQ(r.steps_per_s, 0.0);
+  EXPECT_EQ(r.particle_steps_per_s, 0.0);
+  EXPECT_EQ(r.eta_s, 0.0);
+  p.begin_stretch(1.0, 10);
+  const ProgressReading q = p.reading(0.0, 7);  // steps but no time in this stretch yet
+  EXPECT_EQ(q.steps_per_s, 0.0);
+  EXPECT_DOUBLE_EQ(q.fraction, 0.5);
+}
+
+}  // namespace
