@@ -765,18 +765,23 @@ TEST(CampaignWorkers, AWorkerOutOfRestartsIsGivenUpKeepingItsFinishedMembers) {
   EXPECT_FALSE(fs::exists(c.members[2].file));
 }
 
-// SIGTERM to the parent reaches the workers; the parent says how to resume, and that resumes.
-TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
-  SKIP_WITHOUT_TWO_WORKERS();
-  const fs::path dir = fresh_dir("stop");
+// SIGTERM to the parent reaches the workers; the parent says how to resume (with the worker
+// options it was given), and that resumes. `args`: the worker options, each worker a shard of 2.
+void stop_forward_and_resume(const std::string& name, const std::vector<std::string>& args) {
+  const fs::path dir = fresh_dir(name);
   const Campaign c = write_and_read(dir, worker_campaign(dir));
   const std::string file = (dir / "campaign.toml").string(), log = (dir / "parent.log").string();
+  std::string joined;
+  for (const std::string& a : args) joined += " " + a;
   const pid_t pid = fork();
   ASSERT_GE(pid, 0);
   if (pid == 0) {
     std::freopen(log.c_str(), "w", stdout);
     dup2(fileno(stdout), fileno(stderr));
-    execl(SEGFORCE_EXE, SEGFORCE_EXE, "campaign", file.c_str(), "--gpus", "2", static_cast<char*>(nullptr));
+    std::vector<char*> argv{const_cast<char*>(SEGFORCE_EXE), const_cast<char*>("campaign"), const_cast<char*>(file.c_str())};
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(SEGFORCE_EXE, argv.data());
     _exit(127);
   }
   // stop once the workers run their members (both logs show their batch)
@@ -793,11 +798,22 @@ TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
   EXPECT_EQ(WEXITSTATUS(status), 5) << out;  // kExitInterrupted
   EXPECT_NE(out.find("forwarded to 2 running workers"), std::string::npos) << out;
   EXPECT_NE(out.find("worker 1/2: stopped (exit 5)"), std::string::npos) << out;
-  EXPECT_NE(out.find("resume with: segforce campaign " + file + " --gpus 2"), std::string::npos) << out;
+  EXPECT_NE(out.find("resume with: segforce campaign " + file + joined + "\n"), std::string::npos) << out;
   EXPECT_NE(read_text(dir / "table.shard-2-of-2.log").find("stopped by signal 15"), std::string::npos);
   std::string again;
-  ASSERT_EQ(shell(std::string(SEGFORCE_EXE) + " campaign " + file + " --gpus 2", &again), 0) << again;
+  ASSERT_EQ(shell(std::string(SEGFORCE_EXE) + " campaign " + file + joined, &again), 0) << again;
   expect_every_member_once(c, segforce::read_results_table((dir / "table.h5").string()));
+}
+
+TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
+  SKIP_WITHOUT_TWO_WORKERS();
+  stop_forward_and_resume("stop", {"--gpus", "2"});
+}
+
+// Two workers sharing one device (--workers-per-gpu, for a GPU under MPS; on the CPU backend they
+// share the cores): the resume command keeps the option, and resumes.
+TEST(CampaignWorkers, TwoWorkersOnOneDeviceStopAndResume) {
+  stop_forward_and_resume("stop-per-gpu", {"--gpus", "1", "--workers-per-gpu", "2"});
 }
 
 // Bad --gpus values and combinations: refused before anything runs, naming the option and what
