@@ -773,14 +773,14 @@ void stop_forward_and_resume(const std::string& name, const std::vector<std::str
   const std::string file = (dir / "campaign.toml").string(), log = (dir / "parent.log").string();
   std::string joined;
   for (const std::string& a : args) joined += " " + a;
+  std::vector<char*> argv{const_cast<char*>(SEGFORCE_EXE), const_cast<char*>("campaign"), const_cast<char*>(file.c_str())};
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
   const pid_t pid = fork();
   ASSERT_GE(pid, 0);
   if (pid == 0) {
     std::freopen(log.c_str(), "w", stdout);
     dup2(fileno(stdout), fileno(stderr));
-    std::vector<char*> argv{const_cast<char*>(SEGFORCE_EXE), const_cast<char*>("campaign"), const_cast<char*>(file.c_str())};
-    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
     execv(SEGFORCE_EXE, argv.data());
     _exit(127);
   }

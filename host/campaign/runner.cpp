@@ -329,9 +329,8 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         const auto ta = std::chrono::steady_clock::now();
         std::vector<ShearCase> group_cases;
         for (std::size_t k : groups[g]) group_cases.push_back(bed_cases[k]);
-        long rebuilds_a = 0, group_particles = 0;
-        for (const ShearCase& gc : group_cases) group_particles += gc.particles;
-        progress.begin_stretch(static_cast<double>(g) * t_a, group_particles);
+        long rebuilds_a = 0;
+        progress.set_offset(static_cast<double>(g) * t_a);
         std::vector<ShearedBed> sheared = shear_beds(group_cases, progress, {}, &rebuilds_a);
         long bed_spheres = 0;
         for (const ShearedBed& b : sheared) bed_spheres += static_cast<long>(b.cell.spec.particles.size());
@@ -353,6 +352,7 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         std::fflush(o.log);
         for (std::size_t j = 0; j < groups[g].size(); ++j) beds[groups[g][j]] = std::move(sheared[j]);
       }
+      progress.set_offset(static_cast<double>(groups.size() - 1) * t_a);
       const auto tb = std::chrono::steady_clock::now();
       std::vector<const IntruderCase*> cp;
       std::vector<const ShearedBed*> bp;
@@ -395,7 +395,6 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
           std::raise(SIGKILL);
         }
       };
-      progress.begin_stretch(static_cast<double>(groups.size() - 1) * t_a, batch_particles);
       PhaseBStats stats_b;
       const std::vector<IntruderResult> results = measure_intruders(cp, bp, progress, done, {}, &stats_b);
       (void)results;

@@ -357,6 +357,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
     ctl = bed_controller(false, z, std::vector<double>(S));
     if (hooks.start) hooks.start(a);
   }
+  progress.begin_engine(static_cast<long>(a.state().size()), a.step_count());
   const auto save = [&](DriverState& ds) {
     p.controller = ctl.state();
     StateWriter write(ds);
@@ -528,6 +529,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     for (std::size_t k = 0; k < S; ++k)
       if (system_of[k] >= 0) m[k].t_start = b->time(system_of[k]) + m[k].settle_steps * cases[k]->shear.dt;
   }
+  progress.begin_engine(static_cast<long>(b->state().size()), b->step_count());
   const auto save = [&](DriverState& ds) {
     StateWriter write(ds);
     write("intruders.controller", ctl.state());
@@ -622,6 +624,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     engine = std::make_unique<Engine>(engine_config(s0), MaterialTable(materials), kept_specs);
     engine->restore(cut);
     b = engine.get();
+    progress.begin_engine(static_cast<long>(b->state().size()), b->step_count());
     ctl.renumber_systems(new_index);
     for (std::size_t k = 0; k < S; ++k) {
       if (!has_system(k)) continue;

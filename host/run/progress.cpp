@@ -17,9 +17,9 @@ Progress::Progress(double t_end, long particles, bool enabled, Clock clock)
 
 double Progress::elapsed_s() const { return clock_() - start_; }
 
-void Progress::begin_stretch(double t0, long particles) {
-  offset_ = t0;
+void Progress::begin_engine(long particles, long steps_now) {
   particles_ = particles;
+  steps0_ = steps_now;
   stretch_start_ = clock_();
 }
 
@@ -28,7 +28,7 @@ ProgressReading Progress::reading(double t_sim, long steps_done) const {
   ProgressReading r;
   r.t_sim = t_sim + offset_;
   const double el = now - start_, stretch = now - stretch_start_;
-  r.steps_per_s = stretch > 0 ? steps_done / stretch : 0;
+  r.steps_per_s = stretch > 0 ? static_cast<double>(steps_done - steps0_) / stretch : 0;
   r.particle_steps_per_s = r.steps_per_s * static_cast<double>(particles_);
   r.fraction = t_end_ > 0 ? r.t_sim / t_end_ : 0;
   r.eta_s = r.fraction > 0 ? el * (1 - r.fraction) / r.fraction : 0;

@@ -11,8 +11,8 @@ namespace segforce {
 struct ProgressReading {
   double t_sim = 0;                // simulated time on the line's clock (the stretch's offset added), s
   double fraction = 0;             // t_sim / t_end
-  double steps_per_s = 0;          // steps of the current stretch's engine over its wall time
-  double particle_steps_per_s = 0; // steps_per_s times the stretch's spheres
+  double steps_per_s = 0;          // the running engine's steps since begin_engine, over the wall time since
+  double particle_steps_per_s = 0; // steps_per_s times that engine's spheres
   double eta_s = 0;                // wall time left, from the fraction done and the wall time so far
 };
 
@@ -22,11 +22,13 @@ class Progress {
   using Clock = std::function<double()>;
   Progress(double t_end, long particles, bool enabled, Clock clock = {});
   void update(double t_sim, long steps_done);
-  // Starts a stretch run by another engine (a campaign batch's next phase-A group, then its
-  // phase B): later updates add t0 to their t_sim, so that the line shows one clock that ends at
-  // t_end, and count their steps (that engine's, from 0) over the wall time since this call and
-  // `particles` spheres (that engine's).
-  void begin_stretch(double t0, long particles);
+  // Adds t0 to every later update's t_sim: a run of several engines one after the other (a
+  // campaign batch's phase-A groups) shows one clock that ends at t_end.
+  void set_offset(double t0) { offset_ = t0; }
+  // An engine of `particles` spheres, at step `steps_now`, runs from here on (a phase's engine,
+  // a restored one, a batch repacked without its finished members): later updates' steps/s are
+  // its steps since then over the wall time since then, and particle-steps/s over its spheres.
+  void begin_engine(long particles, long steps_now);
   // The line's numbers for an update (t_sim, steps_done) now; update() prints these.
   ProgressReading reading(double t_sim, long steps_done) const;
   void finish();
@@ -37,6 +39,7 @@ class Progress {
   long particles_;
   bool enabled_;
   Clock clock_;
+  long steps0_ = 0;
   double start_, stretch_start_, last_;
   bool printed_ = false;
 };
