@@ -126,6 +126,28 @@ TEST(NeighborFrame, EachSystemsFrameAdvancesByItsOwnTimeStep) {
   EXPECT_EQ(rebuilds_in(N, {fast, sheared_layers(6, 0)}, true), N / p2);
 }
 
+TEST(NeighborFrame, TheFastestSphereCountsInEveryTeamOfTheReduction) {
+  // kick_drift takes the largest displacement in teams of kDriftTeam particles, then over the
+  // teams. 600 spheres at rest, 2.5 d apart, none touching, no lid (the rest frame): the one that
+  // moves sits in the top layer, the last cells, so after the sort by cell it is in the last team,
+  // a partial one. Reference: the rest-frame bound, a rebuild whenever 2 n dt w passes the skin.
+  const long N = 2000;
+  const double w = 0.3;  // 6 mm in the 2000 steps: it reaches no other sphere (7.5 mm apart)
+  const long p = period(2 * dt * w, skin);  // 84
+  ASSERT_EQ(p, 84);
+  SystemSpec s;
+  s.len[0] = s.len[1] = 25 * d;
+  s.len[2] = 16 * d;
+  for (int k = 0; k < 6; ++k)
+    for (int j = 0; j < 10; ++j)
+      for (int i = 0; i < 10; ++i)
+        s.particles.push_back(test::sphere(Vec3((i + 0.5) * 2.5 * d, (j + 0.5) * 2.5 * d, (k + 0.5) * 2.5 * d), Vec3(), r, 2500));
+  ASSERT_EQ(s.particles.size(), 600u);
+  ASSERT_GT(s.particles.size(), static_cast<std::size_t>(2 * kDriftTeam));
+  s.particles.back().v.x = w;  // the top layer's last sphere
+  EXPECT_EQ(rebuilds_in(N, {s}, false), N / p);
+}
+
 TEST(NeighborFrame, AWallTooCloseToTheBottomGetsNoFrame) {
   // A lid 1.5 d above the box bottom, below 2 (skin + r_1 + r_2) = 2.2 d, with spheres above it
   // moving at its speed: a frame would rebuild every ~14 steps; without one (b = 0) the rebuilds

@@ -85,5 +85,27 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
   EXPECT_EQ(again.kernels().at("segforce::compute_forces").count, 1);
 }
 
+// Both force schemes do the second half kick in their force kernels (Engine::step: kick() runs
+// only when compute_forces did not kick): a step launches no separate kick kernel. Reference:
+// the launches counted, kick_drift and the force kernel once per step, the kick kernel never.
+TEST(KernelProfile, BothForceSchemesKickInTheirForceKernels) {
+  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once}) {
+    EngineConfig cfg;
+    cfg.dt = 5e-6;
+    cfg.force_scheme = scheme;
+    Engine e(cfg, MaterialTable({Material{5e7, 0.4, 0.8, 0.5}}), {test::random_pile(6, 5, 3, 1.15, 0.1, 3, 8)});
+    e.run(2);
+    KernelProfile profile;
+    e.run(20);
+    const auto& k = profile.kernels();
+    const char* force = scheme == ForceScheme::gather ? "segforce::compute_forces" : "segforce::compute_forces::gather";
+    ASSERT_TRUE(k.count(force)) << force;
+    EXPECT_EQ(k.at(force).count, 20) << force;
+    ASSERT_TRUE(k.count("segforce::kick_drift"));
+    EXPECT_EQ(k.at("segforce::kick_drift").count, 20);
+    EXPECT_FALSE(k.count("segforce::kick")) << (scheme == ForceScheme::gather ? "gather" : "pair-once");
+  }
+}
+
 }  // namespace
 }  // namespace segforce

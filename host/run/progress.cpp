@@ -1,5 +1,6 @@
 #include "host/run/progress.hpp"
 
+#include <chrono>
 #include <cstdio>
 #include <unistd.h>
 

@@ -1,15 +1,13 @@
 #pragma once
 // One progress line, rewritten in place on a terminal (simulated time, steps/s,
 // particle-steps/s, ETA); silent when stderr is not a terminal (logs, CI).
-#include <chrono>
 #include <functional>
-#include <string>
 
 namespace segforce {
 
 // What the progress line shows at one update.
 struct ProgressReading {
-  double t_sim = 0;                // simulated time on the line's clock (the stretch's offset added), s
+  double t_sim = 0;                // simulated time on the line's clock (set_offset's t0 added), s
   double fraction = 0;             // t_sim / t_end
   double steps_per_s = 0;          // the running engine's steps since begin_engine, over the wall time since
   double particle_steps_per_s = 0; // steps_per_s times that engine's spheres
