@@ -526,8 +526,8 @@ int main(int argc, char** argv) {
   app.add_option("--write-data", data_path, "write system 0 after settling as a LIGGGHTS read_data file");
   app.add_option("--read-data", read_path, "start from this data file instead of settling (one system; --n unused)");
   std::string scheme = "auto";
-  app.add_option("--scheme", scheme, "contact-force scheme: auto (pair-once on CPUs, gather on GPUs), gather, pair-once")
-      ->check(CLI::IsMember({"auto", "gather", "pair-once"}))
+  app.add_option("--scheme", scheme, "contact-force scheme: auto (pair-once on CPUs, gather on GPUs), gather, pair-once, sliced")
+      ->check(CLI::IsMember({"auto", "gather", "pair-once", "sliced"}))
       ->capture_default_str();
   app.add_flag("--no-phases", no_phases, "skip the second, phase-timed pass");
   app.add_flag("--unsynchronised", unsynchronised,
@@ -611,6 +611,7 @@ int main(int argc, char** argv) {
     cfg.skin = skin;
     cfg.force_scheme = scheme == "gather" ? ForceScheme::gather
                        : scheme == "pair-once" ? ForceScheme::pair_once
+                       : scheme == "sliced"    ? ForceScheme::sliced
                                                : ForceScheme::automatic;
     cfg.synchronised = !unsynchronised;
     const auto t_setup = Clock::now();
@@ -782,7 +783,7 @@ int main(int argc, char** argv) {
       j["n_total"] = n_total;
       j["box_m"] = {info.L, info.L};
       j["dt_s"] = e.config().dt;
-      j["force_scheme"] = e.pair_once() ? "pair-once" : "gather";
+      j["force_scheme"] = e.pair_once() ? "pair-once" : (e.sliced() ? "sliced" : "gather");
       j["synchronised"] = e.config().synchronised;
       j["skin_m"] = e.config().skin;
       j["read_data"] = read_path;

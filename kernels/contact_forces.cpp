@@ -17,15 +17,17 @@ KOKKOS_INLINE_FUNCTION void add_body_forces(Vec3& force, const SystemControl& c,
   if (flags & FLAG_TETHERED) force.z += -c.tether_k * (x.z - c.tether_z0);
 }
 
-// i's side of its pairs, loaded once per particle.
+// i's side of its pairs, loaded once per particle. Only what every slot needs is held: i's
+// velocity, spin and box are read again where they are used (the touching slots, the row's
+// end), which keeps the kernel's registers down; on a GPU they are L1 hits.
 struct Side {
-  Vec3 x, v, w;
+  Vec3 x;
   double r, m;
+  index_t i;
   std::uint8_t mob;
   int mat;
   index_t sys;
-  double dt;       // i's system's time step (both sides of a pair are of one system)
-  BoxImage image;  // i's system's box
+  double dt;  // i's system's time step (both sides of a pair are of one system)
 };
 
 // One evaluation of pair (i, j) from i's side, as both schemes do it. The spring is this side's.
@@ -39,14 +41,12 @@ struct PairLaw {
 
   KOKKOS_INLINE_FUNCTION Side side(index_t i) const {
     const index_t s = sys(i);
-    const SystemGeometry& g = geom(s);
-    return Side{load(x, i), load(v, i), load(w, i), radius(i), mass(i), mobility(i), material(i), s, g.dt,
-                BoxImage(g)};
+    return Side{load(x, i), radius(i), mass(i), i, mobility(i), material(i), s, geom(s).dt};
   }
   // The geometry of the pair: dx (minimum image) and rj, enough for the overlap test, so that
   // the slots that do not touch (about a third in a packing) load nothing else of j.
   KOKKOS_FORCEINLINE_FUNCTION void geometry(const Side& a, index_t j, PairKinematics& kin) const {
-    kin.dx = a.image(a.x - load(x, j));
+    kin.dx = BoxImage(geom(a.sys))(a.x - load(x, j));
     kin.ri = a.r;
     kin.rj = radius(j);
   }
@@ -59,8 +59,8 @@ struct PairLaw {
   // compile-time flags.
   KOKKOS_FORCEINLINE_FUNCTION PairForce touching(const Side& a, index_t j, PairKinematics& kin, double r2,
                                                  std::uint8_t mob_j, Vec3& spring, bool sync_, bool advance_) const {
-    kin.vr = a.v - load(v, j);
-    kin.wi = a.w;
+    kin.vr = load(v, a.i) - load(v, j);
+    kin.wi = load(w, a.i);
     kin.wj = load(w, j);
     kin.meff = pair_mass(a.m, mass(j), a.mob, mob_j);
     return hertz_mindlin_touching(mats.pair[a.mat][material(j)], kin, r2, spring, a.dt, sync_, advance_);
@@ -83,35 +83,39 @@ struct GatherForces {
   Vec3View v_out, w_out;
   ScalarView inertia;
 
-  // Slot k of i: adds the pair's force and torque on i (nothing for a pair apart or wall
-  // against wall) and advances the spring.
-  KOKKOS_FORCEINLINE_FUNCTION void slot(const Side& a, slot_t k, Vec3& force, Vec3& torque) const {
-    const index_t j = idx(k);
+  // Slot k of i in (slots, springs), the list's or the sliced rows': adds the pair's force and
+  // torque on i (nothing for a pair apart or wall against wall) and advances the spring.
+  template <class H>
+  KOKKOS_FORCEINLINE_FUNCTION void slot(const Side& a, const IndexView& slots, const H& springs, slot_t k,
+                                        Vec3& force, Vec3& torque) const {
+    const index_t j = slots(k);
     const std::uint8_t mob_j = mobility(j);
     if (a.mob != MOBILE && mob_j != MOBILE) return;  // wall against wall: no contact law
     PairKinematics kin;
     law.geometry(a, j, kin);
     double r2;
     if (!PairLaw::overlaps(kin, r2)) {  // apart: the spring resets, nothing else to do
-      if (Advance) store(hist, k, Vec3());
+      if (Advance) store(springs, k, Vec3());
       return;
     }
-    Vec3 spring = load(hist, k);
+    Vec3 spring = load(springs, k);
     const PairForce pf = law.touching(a, j, kin, r2, mob_j, spring, Sync, Advance);
-    if (Advance) store(hist, k, spring);
+    if (Advance) store(springs, k, spring);
     force += pf.force;
     torque += pf.torque;
   }
   KOKKOS_INLINE_FUNCTION void finish(const Side& a, index_t i, Vec3 force, const Vec3& torque) const {
-    if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, a.v, flags(i));
+    const Vec3 vi = load(law.v, i);
+    if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, vi, flags(i));
     store(f, i, force);
     store(t, i, torque);
     if (!kick) return;
+    const Vec3 wi = load(law.w, i);
     if (a.mob == MOBILE) {
-      half_kick_into(v_out, w_out, i, a.v, a.w, 0.5 * a.dt, a.m, inertia(i), force, torque);
+      half_kick_into(v_out, w_out, i, vi, wi, 0.5 * a.dt, a.m, inertia(i), force, torque);
     } else {
-      store(v_out, i, a.v);
-      store(w_out, i, a.w);
+      store(v_out, i, vi);
+      store(w_out, i, wi);
     }
   }
 
@@ -120,8 +124,28 @@ struct GatherForces {
     if (a.r > law.geom(a.sys).r_large) return;  // GatherLarge
     Vec3 force, torque;
     const slot_t end = offset(i + 1);
-    for (slot_t k = offset(i); k < end; ++k) slot(a, k, force, torque);
+    for (slot_t k = offset(i); k < end; ++k) slot(a, idx, hist, k, force, torque);
     finish(a, i, force, torque);
+  }
+};
+
+// The sliced scheme's bed kernel: the gather kernel's rows, slot by slot in the same order, from
+// the sliced copy (SlicedRows).
+template <bool Sync, bool Advance>
+struct SlicedGather {
+  GatherForces<Sync, Advance> g;
+  SlotView base, len;
+  IndexView idx;
+  SlicedRows::SpringView hist;
+
+  KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
+    const Side a = g.law.side(i);
+    if (a.r > g.law.geom(a.sys).r_large) return;  // GatherLarge
+    constexpr slot_t W = SlicedRows::kWidth;
+    Vec3 force, torque;
+    const slot_t begin = base(i / W) + i % W, end = begin + len(i) * W;
+    for (slot_t k = begin; k < end; k += W) g.slot(a, idx, hist, k, force, torque);
+    g.finish(a, i, force, torque);
   }
 };
 
@@ -148,7 +172,7 @@ struct GatherLarge {
       const int len = end - t0 < kTile ? static_cast<int>(end - t0) : kTile;
       Kokkos::parallel_for(Kokkos::TeamThreadRange(team, len), [&](int q) {
         Vec3 fq, tq;
-        g.slot(a, t0 + q, fq, tq);
+        g.slot(a, g.idx, g.hist, t0 + q, fq, tq);
         tile(q, 0) = fq.x, tile(q, 1) = fq.y, tile(q, 2) = fq.z;
         tile(q, 3) = tq.x, tile(q, 4) = tq.y, tile(q, 5) = tq.z;
       });
@@ -164,9 +188,15 @@ struct GatherLarge {
   }
 };
 
+// The bed rows from the list, or from `sliced`; then the large rows from the list.
 template <bool Sync, bool Advance>
-void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n, const CellBins& bins) {
-  Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
+void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n, const CellBins& bins,
+                   const SlicedRows* sliced) {
+  if (sliced != nullptr)
+    Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n),
+                         SlicedGather<Sync, Advance>{kernel, sliced->base, sliced->len, sliced->idx, sliced->xi});
+  else
+    Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
   if (bins.nlarge == 0) return;
   using Large = GatherLarge<Sync, Advance>;
   Kokkos::TeamPolicy<ExecSpace> policy = large_row_policy(bins.nlarge);
@@ -281,10 +311,75 @@ void springs_to_slots(const NeighborList& list, const PairBuffer& pairs) {
       });
 }
 
+void SlicedRows::build(const ParticleState& state, const GeometryView& geom, const NeighborList& list) {
+  const index_t n = state.size();
+  constexpr slot_t W = kWidth;
+  const index_t nslices = (n + W - 1) / W;
+  if (static_cast<index_t>(len.extent(0)) != n) len = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::SlicedRows::len"), n);
+  if (static_cast<index_t>(base.extent(0)) != nslices + 1)
+    base = SlotView(Kokkos::ViewAllocateWithoutInitializing("segforce::SlicedRows::base"), nslices + 1);
+  auto offset = list.offset;
+  auto radius = state.radius;
+  auto sys = state.system;
+  auto row_len = len;
+  auto first = base;
+  Kokkos::parallel_for(
+      "segforce::SlicedRows::len", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
+        row_len(i) = radius(i) > geom(sys(i)).r_large ? 0 : offset(i + 1) - offset(i);
+      });
+  Kokkos::parallel_scan(
+      "segforce::SlicedRows::base", Kokkos::RangePolicy<ExecSpace>(0, nslices + 1),
+      KOKKOS_LAMBDA(index_t c, slot_t & run, bool final) {
+        slot_t width = 0;
+        if (c < nslices)
+          for (index_t i = c * W; i < n && i < (c + 1) * W; ++i) width = row_len(i) > width ? row_len(i) : width;
+        if (final) first(c) = run;
+        run += width * W;
+      });
+  Kokkos::deep_copy(slots, Kokkos::subview(base, nslices));
+  if (static_cast<slot_t>(idx.extent(0)) < slots) {
+    const slot_t cap = slots + slots / 5 + 16;  // headroom, as the list's
+    idx = IndexView(Kokkos::ViewAllocateWithoutInitializing("segforce::SlicedRows::idx"), cap);
+    xi = SpringView(Kokkos::ViewAllocateWithoutInitializing("segforce::SlicedRows::xi"), cap);
+  }
+  auto list_idx = list.idx;
+  auto list_xi = list.xi;
+  auto slot_idx = idx;
+  auto slot_xi = xi;
+  Kokkos::parallel_for(
+      "segforce::SlicedRows::fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
+        const slot_t b = first(i / W) + i % W;
+        for (slot_t q = 0; q < row_len(i); ++q) {
+          slot_idx(b + q * W) = list_idx(offset(i) + q);
+          store(slot_xi, b + q * W, load(list_xi, offset(i) + q));
+        }
+      });
+}
+
+std::size_t SlicedRows::bytes() const {
+  return base.extent(0) * sizeof(slot_t) + len.extent(0) * sizeof(slot_t) + idx.extent(0) * sizeof(index_t) +
+         xi.extent(0) * 3 * sizeof(double);
+}
+
+void springs_from_slices(const NeighborList& list, const SlicedRows& rows) {
+  constexpr slot_t W = SlicedRows::kWidth;
+  auto offset = list.offset;
+  auto list_xi = list.xi;
+  auto first = rows.base;
+  auto row_len = rows.len;
+  auto slot_xi = rows.xi;
+  Kokkos::parallel_for(
+      "segforce::springs_from_slices", Kokkos::RangePolicy<ExecSpace>(0, static_cast<index_t>(row_len.extent(0))),
+      KOKKOS_LAMBDA(index_t i) {
+        const slot_t b = first(i / W) + i % W;
+        for (slot_t q = 0; q < row_len(i); ++q) store(list_xi, offset(i) + q, load(slot_xi, b + q * W));
+      });
+}
+
 bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
                     const GeometryView& geom, const ControlView& control, const ForceParams& params,
                     bool advance_springs, const PairBuffer* pairs, bool fuse_kick, const Vec3View& v_out,
-                    const Vec3View& w_out) {
+                    const Vec3View& w_out, const SlicedRows* sliced) {
   const PairLaw law{state.x,        state.v,        state.w,      state.radius, state.mass,
                     state.material, state.mobility, state.system, geom,         params.materials};
   auto x = state.x;
@@ -309,7 +404,7 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
       gather_forces(GatherForces<decltype(sync)::value, decltype(adv)::value>{law, offset, idx, hist, f, t, mobility,
                                                                              flags, control, kick, v_out, w_out,
                                                                              inertia},
-                    n, bins);
+                    n, bins, sliced);
     };
     if (params.synchronised && advance)
       run(std::true_type(), std::true_type());

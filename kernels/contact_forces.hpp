@@ -24,7 +24,9 @@
 
 namespace segforce {
 
-enum class ForceScheme { automatic, gather, pair_once };
+// `sliced` is the gather scheme over a copy of the bed rows laid out in slices (SlicedRows):
+// the same slots in the same order, so the same forces and springs bit for bit.
+enum class ForceScheme { automatic, gather, pair_once, sliced };
 
 // What `automatic` means with this build's execution space: pair_once on host backends, gather
 // on device backends.
@@ -66,6 +68,32 @@ struct PairBuffer {
 void springs_to_rows(const NeighborList& list, const PairBuffer& pairs);
 void springs_to_slots(const NeighborList& list, const PairBuffer& pairs);
 
+// The sliced scheme's copy of the bed rows (the rows of the particles not larger than their
+// system's r_large; a large particle's row stays in the list, summed by a team as in the gather
+// scheme). The particles are cut into slices of kWidth consecutive ones, a GPU warp's, and a
+// slice's rows are stored interleaved: the q-th slot of particle i is at
+//   base(i / kWidth) + q kWidth + i % kWidth,   0 <= q < len(i),
+// a slice holding as many slots per particle as its longest row (the shorter rows' padding is
+// never read). When the threads of a warp sum their rows, each slot step reads kWidth adjacent
+// partner indices and springs instead of kWidth scattered ones (in the list, a particle's slots
+// are contiguous, so its neighbours' are a row apart). The springs are held component by
+// component (LayoutLeft) for the same reason. While the engine steps, the bed rows' springs live
+// here only; springs_from_slices writes them back into the list for a reader or a rebuild.
+struct SlicedRows {
+  static constexpr int kWidth = 32;
+  using SpringView = Kokkos::View<double* [3], Kokkos::LayoutLeft, MemSpace>;
+  SlotView base;   // per slice: its first slot (size slices + 1)
+  SlotView len;    // per particle: its row's length here (0 for a large particle)
+  IndexView idx;   // partner per slot
+  SpringView xi;   // tangential spring per slot, m (this side's copy)
+  slot_t slots = 0;  // slots in use, padding included
+  // Lays out the bed rows of `list` (built for `state`), partners and springs.
+  void build(const ParticleState& state, const GeometryView& geom, const NeighborList& list);
+  std::size_t bytes() const;
+};
+// Copies the bed rows' springs from `rows` back into list.xi (the large rows are there already).
+void springs_from_slices(const NeighborList& list, const SlicedRows& rows);
+
 // The time step is not here: each system has its own (SystemGeometry::dt), which the law's
 // synchronised split and spring advance use for the particles of that system.
 struct ForceParams {
@@ -83,11 +111,14 @@ struct ForceParams {
 // mobile ones, the others' as they are), which the caller then swaps with state.v and state.w;
 // without them (size other than the state's) it does not kick. Returns whether it kicked.
 // `bins` names the large particles (those of the last sort_by_cell), whose rows the gather
-// scheme sums with a team each.
+// scheme sums with a team each. `sliced` (with `pairs` null): the sliced scheme, the gather
+// kernel over rows laid out by SlicedRows::build for this list, whose springs it reads and
+// advances there (the large rows' in list.xi).
 bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
                     const GeometryView& geom, const ControlView& control, const ForceParams& params,
                     bool advance_springs = true, const PairBuffer* pairs = nullptr, bool fuse_kick = false,
-                    const Vec3View& v_out = Vec3View(), const Vec3View& w_out = Vec3View());
+                    const Vec3View& v_out = Vec3View(), const Vec3View& w_out = Vec3View(),
+                    const SlicedRows* sliced = nullptr);
 
 // Reduced mass of a pair: the mobile particle's mass against a frozen or rigid partner.
 KOKKOS_INLINE_FUNCTION double pair_mass(double mi, double mj, std::uint8_t mob_i, std::uint8_t mob_j) {

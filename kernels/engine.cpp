@@ -54,6 +54,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   const ForceScheme scheme =
       config_.force_scheme == ForceScheme::automatic ? default_force_scheme() : config_.force_scheme;
   pair_once_ = scheme == ForceScheme::pair_once;
+  sliced_ = scheme == ForceScheme::sliced;
 
   const index_t S = static_cast<index_t>(systems.size());
   index_t n = 0;
@@ -222,7 +223,8 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   tether_plan_ = ReductionPlan::make(tether_ranges);
 
   rebuild();
-  compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/false, pair_buffer());
+  compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/false, pair_buffer(),
+                 /*fuse_kick=*/false, Vec3View(), Vec3View(), sliced_rows());
 }
 
 void Engine::push_controls() {
@@ -232,7 +234,10 @@ void Engine::push_controls() {
 
 void Engine::sync_springs() const {
   if (springs_in_slots_) return;
-  springs_to_slots(list_, pairs_);
+  if (sliced_)
+    springs_from_slices(list_, rows_);
+  else
+    springs_to_slots(list_, pairs_);
   springs_in_slots_ = true;
 }
 
@@ -247,6 +252,7 @@ void Engine::rebuild() {
     pairs_.reserve((static_cast<slot_t>(list_.idx.extent(0)) + 1) / 2);  // a row per pair
     springs_to_rows(list_, pairs_);
   }
+  if (sliced_) rows_.build(state_, geom_, list_);
   map_gids(state_.gid, index_of_gid_, state_.size());
   reset_frames();
   ++rebuilds_;
@@ -263,13 +269,13 @@ void Engine::step() {
   frame_read_ ^= 1;
   if (worst > config_.skin) rebuild();
   if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(),
-                      /*fuse_kick=*/true, v_next_, w_next_)) {
+                      /*fuse_kick=*/true, v_next_, w_next_, sliced_rows())) {
     kick(state_, geom_);
   } else if (!pair_once_) {  // the gather scheme kicked into the other velocity buffers
     std::swap(state_.v, v_next_);
     std::swap(state_.w, w_next_);
   }
-  if (pair_once_) springs_in_slots_ = false;
+  if (pair_once_ || sliced_) springs_in_slots_ = false;
   ++step_;
 }
 
@@ -682,7 +688,7 @@ std::size_t Engine::device_bytes() const {
   auto list_bytes = [&](const NeighborList& l) {
     return bytes(l.offset) + bytes(l.idx) + bytes(l.xi) + bytes(l.link) + bytes(l.owned) + bytes(l.row_shift);
   };
-  return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() +
+  return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() + rows_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
          bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) +
          bytes(index_of_gid_) + bytes(frames_) + bytes(v_next_) + bytes(w_next_) + bytes(drift_scratch_);

@@ -157,6 +157,7 @@ class Engine {
   }
   // The force scheme in use: pair-once (true) or gather.
   bool pair_once() const { return pair_once_; }
+  bool sliced() const { return sliced_; }
   const IndexView& index_of_gid() const { return index_of_gid_; }
   index_t nsystems() const { return static_cast<index_t>(geom_host_.size()); }
   const SystemGeometry& geometry(index_t s) const { return geom_host_[s]; }
@@ -192,7 +193,11 @@ class Engine {
   bool pair_once_ = false;  // the force scheme in use (config_.force_scheme resolved)
   PairBuffer pairs_;        // pair-once only
   const PairBuffer* pair_buffer() const { return pair_once_ ? &pairs_ : nullptr; }
-  // Pair-once advances the springs in pairs_ only; list_.xi is current when this is true.
+  bool sliced_ = false;     // the sliced scheme
+  SlicedRows rows_;         // sliced only
+  const SlicedRows* sliced_rows() const { return sliced_ ? &rows_ : nullptr; }
+  // Pair-once advances the springs in pairs_ only, the sliced scheme the bed rows' in rows_;
+  // list_.xi is current when this is true.
   // sync_springs() makes it so (every reader of list_.xi calls it first).
   mutable bool springs_in_slots_ = true;
   void sync_springs() const;

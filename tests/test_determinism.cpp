@@ -220,8 +220,8 @@ TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
   std::vector<SystemSpec> specs = {intruder_system(), lidded_pile_system(), gas_system()};
   const double dts[3] = {1e-5, 0.7e-5, 1.3e-5};
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
-  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once}) {
-    SCOPED_TRACE(scheme == ForceScheme::gather ? "gather" : "pair-once");
+  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced}) {
+    SCOPED_TRACE(scheme == ForceScheme::gather ? "gather" : (scheme == ForceScheme::pair_once ? "pair-once" : "sliced"));
     EngineConfig cfg;
     cfg.dt = 1e-3;  // used by no system of the batch (each has its own)
     cfg.skin = 2e-4;
@@ -304,12 +304,15 @@ TEST(Determinism, BatchEqualsSingleBitwise) {
 
 
 // Reference: the gather scheme (each pair evaluated from both sides). The pair-once scheme
-// evaluates each pair once and gathers +F / -F in the same slot order, so every force, torque,
-// spring and hence the whole trajectory must be the same bit for bit (kernels/contact_forces.hpp).
+// evaluates each pair once and gathers +F / -F in the same slot order, and the sliced scheme is
+// the gather kernel over the same slots laid out in slices, so every force, torque, spring and
+// hence the whole trajectory must be the same bit for bit (kernels/contact_forces.hpp).
 // Three systems of a batch (two materials, a frozen floor, a large intruder, a gas), one of them
 // with a tethered, stabilised particle and a rigid lid moving sideways, over 1500 steps with
 // rebuilds; compared with memcmp through the saved states (springs by gid pair included).
-TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
+class ForceSchemeEqualsGather : public ::testing::TestWithParam<ForceScheme> {};
+
+TEST_P(ForceSchemeEqualsGather, Bitwise) {
   std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), gas_system()};
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
   EngineConfig cfg;
@@ -317,15 +320,20 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
   cfg.skin = 2e-4;
   cfg.force_scheme = ForceScheme::gather;
   Engine gather(cfg, mats, specs);
-  cfg.force_scheme = ForceScheme::pair_once;
+  cfg.force_scheme = GetParam();
   Engine once(cfg, mats, specs);
-  ASSERT_FALSE(gather.pair_once());
-  ASSERT_TRUE(once.pair_once());
+  ASSERT_FALSE(gather.pair_once() || gather.sliced());
+  ASSERT_EQ(once.pair_once(), GetParam() == ForceScheme::pair_once);
+  ASSERT_EQ(once.sliced(), GetParam() == ForceScheme::sliced);
+  // More than one slice of SlicedRows::kWidth particles, the last one partial.
+  ASSERT_GT(once.state().size(), 2 * SlicedRows::kWidth);
+  ASSERT_NE(once.state().size() % SlicedRows::kWidth, 0);
   for (int chunk = 0; chunk < 3; ++chunk) {
     gather.run(500);
     once.run(500);
-    // Pair-once advances the springs in its pair rows only; every reader of the per-slot springs
-    // must see them written back. Each chunk asks a different reader first.
+    // Pair-once advances the springs in its pair rows only, the sliced scheme in its slices;
+    // every reader of the per-slot springs must see them written back. Each chunk asks a
+    // different reader first.
     auto compare_diagnostics = [&] {
       // The elastic energy reads both sides' springs.
       const std::vector<Diagnostics> da = gather.diagnostics(), db = once.diagnostics();
@@ -350,6 +358,12 @@ TEST(ForceSchemes, PairOnceEqualsGatherBitwise) {
   }
   EXPECT_GT(gather.rebuild_count(), 2);
 }
+
+INSTANTIATE_TEST_SUITE_P(ForceSchemes, ForceSchemeEqualsGather,
+                         ::testing::Values(ForceScheme::pair_once, ForceScheme::sliced),
+                         [](const ::testing::TestParamInfo<ForceScheme>& p) {
+                           return std::string(p.param == ForceScheme::pair_once ? "PairOnce" : "Sliced");
+                         });
 
 // Reference: the documented meaning of `automatic` (docs/case-format.md, numerics.force_scheme):
 // pair-once on CPU builds, which is what the tests run on (OpenMP), gather on GPU builds (where

@@ -85,11 +85,12 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
   EXPECT_EQ(again.kernels().at("segforce::compute_forces").count, 1);
 }
 
-// Both force schemes do the second half kick in their force kernels (Engine::step: kick() runs
+// Every force scheme does the second half kick in its force kernels (Engine::step: kick() runs
 // only when compute_forces did not kick): a step launches no separate kick kernel. Reference:
 // the launches counted, kick_drift and the force kernel once per step, the kick kernel never.
-TEST(KernelProfile, BothForceSchemesKickInTheirForceKernels) {
-  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once}) {
+TEST(KernelProfile, EveryForceSchemeKicksInItsForceKernels) {
+  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced}) {
+    const char* name = scheme == ForceScheme::gather ? "gather" : (scheme == ForceScheme::pair_once ? "pair-once" : "sliced");
     EngineConfig cfg;
     cfg.dt = 5e-6;
     cfg.force_scheme = scheme;
@@ -98,12 +99,12 @@ TEST(KernelProfile, BothForceSchemesKickInTheirForceKernels) {
     KernelProfile profile;
     e.run(20);
     const auto& k = profile.kernels();
-    const char* force = scheme == ForceScheme::gather ? "segforce::compute_forces" : "segforce::compute_forces::gather";
+    const char* force = scheme != ForceScheme::pair_once ? "segforce::compute_forces" : "segforce::compute_forces::gather";
     ASSERT_TRUE(k.count(force)) << force;
     EXPECT_EQ(k.at(force).count, 20) << force;
     ASSERT_TRUE(k.count("segforce::kick_drift"));
     EXPECT_EQ(k.at("segforce::kick_drift").count, 20);
-    EXPECT_FALSE(k.count("segforce::kick")) << (scheme == ForceScheme::gather ? "gather" : "pair-once");
+    EXPECT_FALSE(k.count("segforce::kick")) << name;
   }
 }
 

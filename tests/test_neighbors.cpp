@@ -18,6 +18,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <map>
 #include <random>
 #include <utility>
@@ -332,7 +333,8 @@ TEST(NeighborHistory, SpringsSurviveForcedRebuildsBitwise) {
   const Case cases[] = {{"single_slider", single_slider(d), 1000, ForceScheme::automatic},
                         {"sliding_pile", sliding_pile(d, 6, 3, 3), 400, ForceScheme::automatic},
                         {"large_on_pile gather", large_on_pile(d), 600, ForceScheme::gather},
-                        {"large_on_pile pair-once", large_on_pile(d), 600, ForceScheme::pair_once}};
+                        {"large_on_pile pair-once", large_on_pile(d), 600, ForceScheme::pair_once},
+                        {"large_on_pile sliced", large_on_pile(d), 600, ForceScheme::sliced}};
   for (const Case& c : cases) {
     EngineConfig cfg;
     cfg.dt = 1e-5;
@@ -366,6 +368,78 @@ TEST(NeighborHistory, SpringsSurviveForcedRebuildsBitwise) {
   }
 }
 
+// Reference: the layout SlicedRows documents (kernels/contact_forces.hpp), checked slot by slot
+// on the host against the list it copies: the q-th slot of bed particle i at
+// base(i / W) + q W + i % W, a slice W times as long as its longest bed row, a large particle's
+// row left out; and springs_from_slices writes every bed slot's spring back and no other.
+TEST(SlicedRows, HoldTheListsBedRowsInterleavedBySlices) {
+  const double d = 0.005;
+  EngineConfig cfg;
+  cfg.dt = 1e-5;
+  cfg.force_scheme = ForceScheme::gather;
+  const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
+  Engine e(cfg, mats, {large_on_pile(d)});
+  e.run(300);
+  const NeighborList& list = e.neighbors();
+  SlicedRows rows;
+  rows.build(e.state(), e.geometries(), list);
+  constexpr slot_t W = SlicedRows::kWidth;
+  const index_t n = e.state().size();
+  ASSERT_NE(n % W, 0) << "the last slice should be partial";
+  auto off = Kokkos::create_mirror_view_and_copy(HostSpace(), list.offset);
+  auto idx = Kokkos::create_mirror_view_and_copy(HostSpace(), list.idx);
+  auto xi = Kokkos::create_mirror_view_and_copy(HostSpace(), list.xi);
+  auto radius = Kokkos::create_mirror_view_and_copy(HostSpace(), e.state().radius);
+  auto base = Kokkos::create_mirror_view_and_copy(HostSpace(), rows.base);
+  auto len = Kokkos::create_mirror_view_and_copy(HostSpace(), rows.len);
+  auto sidx = Kokkos::create_mirror_view_and_copy(HostSpace(), rows.idx);
+  auto sxi = Kokkos::create_mirror_view_and_copy(HostSpace(), rows.xi);
+  const double r_large = e.geometry(0).r_large;
+  const index_t nslices = (n + W - 1) / W;
+  ASSERT_EQ(static_cast<index_t>(base.extent(0)), nslices + 1);
+  EXPECT_EQ(base(0), 0);
+  EXPECT_EQ(base(nslices), rows.slots);
+  int large = 0, loaded = 0;
+  for (index_t c = 0; c < nslices; ++c) {
+    slot_t widest = 0;
+    for (index_t i = c * W; i < std::min<index_t>(n, (c + 1) * W); ++i) {
+      const slot_t row = off(i + 1) - off(i);
+      if (radius(i) > r_large) {
+        ++large;
+        EXPECT_EQ(len(i), 0) << "large particle " << i;
+        continue;
+      }
+      ASSERT_EQ(len(i), row) << "particle " << i;
+      widest = std::max(widest, row);
+      for (slot_t q = 0; q < row; ++q) {
+        const slot_t k = base(c) + q * W + i % W;
+        ASSERT_EQ(sidx(k), idx(off(i) + q)) << "particle " << i << " slot " << q;
+        for (int a = 0; a < 3; ++a) ASSERT_EQ(bits(sxi(k, a)), bits(xi(off(i) + q, a))) << "particle " << i;
+        loaded += norm2(Vec3(xi(off(i) + q, 0), xi(off(i) + q, 1), xi(off(i) + q, 2))) > 0 ? 1 : 0;
+      }
+    }
+    EXPECT_EQ(base(c + 1) - base(c), widest * W) << "slice " << c;
+  }
+  EXPECT_EQ(large, 1);
+  EXPECT_GT(loaded, 50) << "too few loaded springs to test their copy";
+
+  // Back: into a list whose springs are all NaN, every bed slot's comes back bit for bit, and
+  // the large row's slots are left as they were.
+  NeighborList back = list;
+  back.xi = Vec3View("xi", list.xi.extent(0));
+  Kokkos::deep_copy(back.xi, std::numeric_limits<double>::quiet_NaN());
+  springs_from_slices(back, rows);
+  auto bxi = Kokkos::create_mirror_view_and_copy(HostSpace(), back.xi);
+  for (index_t i = 0; i < n; ++i)
+    for (slot_t k = off(i); k < off(i + 1); ++k)
+      for (int a = 0; a < 3; ++a) {
+        if (radius(i) > r_large)
+          ASSERT_TRUE(std::isnan(bxi(k, a))) << "large particle " << i << ": its slots were written";
+        else
+          ASSERT_EQ(bits(bxi(k, a)), bits(xi(k, a))) << "particle " << i << " slot " << k - off(i);
+      }
+}
+
 // A rebuild of an engine whose sizes do not change allocates no device memory: the sort's
 // scratch and the lists are kept (on a GPU every allocation and free costs tens to hundreds of
 // microseconds, and a sheared batch rebuilds every few steps). Reference: Kokkos Tools'
@@ -375,14 +449,15 @@ TEST(NeighborHistory, RebuildsOfAnUnchangedEngineAllocateNothing) {
   EngineConfig cfg;
   cfg.dt = 1e-5;
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
-  for (ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once}) {
+  for (ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced}) {
     cfg.force_scheme = scheme;
     Engine e(cfg, mats, {sliding_pile(d, 6, 3, 3)});
     e.step();
     e.force_rebuild();  // list sizes settle
     KokkosCounter counter;
     for (int k = 0; k < 3; ++k) e.force_rebuild();
-    EXPECT_EQ(counter.counts().allocations, 0) << (scheme == ForceScheme::gather ? "gather" : "pair-once");
+    EXPECT_EQ(counter.counts().allocations, 0)
+        << (scheme == ForceScheme::gather ? "gather" : (scheme == ForceScheme::pair_once ? "pair-once" : "sliced"));
     EXPECT_GT(counter.counts().launches, 3 * 10) << "the rebuilds ran";
   }
 }

@@ -20,8 +20,9 @@ namespace segforce {
 ForceScheme force_scheme_of(const std::string& name) {
   if (name == "gather") return ForceScheme::gather;
   if (name == "pair-once") return ForceScheme::pair_once;
+  if (name == "sliced") return ForceScheme::sliced;
   if (name == "automatic") return ForceScheme::automatic;
-  throw std::invalid_argument("numerics.force_scheme: \"" + name + "\" is not one of automatic, gather, pair-once");
+  throw std::invalid_argument("numerics.force_scheme: \"" + name + "\" is not one of automatic, gather, pair-once, sliced");
 }
 
 EngineConfig engine_config(const ShearCase& c) {
