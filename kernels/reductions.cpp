@@ -21,6 +21,7 @@ ReductionPlan ReductionPlan::make(const std::vector<std::pair<gid_t, gid_t>>& ra
   index_t most = 0;
   for (std::size_t s = 0; s < ranges.size(); ++s) most = std::max(most, first[s + 1] - first[s]);
   while ((index_t(1) << p.tree_levels) < most) ++p.tree_levels;
+  p.one_launch = most <= kTeamChunks;
   p.chunk_scratch = Scratch(
       Kokkos::ViewAllocateWithoutInitializing("segforce::ReductionPlan::chunk_scratch"), p.nchunks, kMaxReduceColumns);
   p.out_scratch = Scratch(
