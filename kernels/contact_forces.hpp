@@ -3,8 +3,9 @@
 // neighbour slots (no atomics, so sums are bitwise reproducible), then adds the body forces its
 // system's controls ask for: gravity, the stabilising force and the vertical tether.
 //
-// Two schemes, one result. `gather` evaluates each pair from both sides (the contact law is
-// written so that the two evaluations are exact negatives). `pair-once` evaluates each pair
+// Three schemes, one result. `gather` evaluates each pair from both sides (the contact law is
+// written so that the two evaluations are exact negatives); `sliced` is the gather kernel over a
+// copy of the rows laid out for a GPU warp (SlicedRows below). `pair-once` evaluates each pair
 // once, from the side of the lower gid, into one row per pair, then every particle gathers
 // +F from the pairs it owns and -F from the pairs of the others, in the same slot order:
 // the same sums of the same numbers, so both schemes give bitwise the same forces and springs
