@@ -690,7 +690,7 @@ std::size_t Engine::device_bytes() const {
   };
   return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() + rows_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
-         bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) +
+         bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) + bytes(bins_.rows) +
          bytes(index_of_gid_) + bytes(frames_) + bytes(v_next_) + bytes(w_next_) + bytes(drift_scratch_);
 }
 

@@ -280,7 +280,7 @@ using ScratchCounter = Kokkos::View<slot_t*, ExecSpace::scratch_memory_space, Ko
 
 }  // namespace
 
-void build_neighbor_list(const ParticleState& state, const CellBins& bins, const GeometryView& geom,
+void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
                          double skin, const NeighborList& old_list, const GidView& old_gid, NeighborList& list) {
   const index_t n = state.size();
   CandidateScan scan{state.x, state.radius, state.system, geom, bins.cell_start, bins.large_prefix, bins.large_idx, skin};
@@ -297,20 +297,49 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
   TeamPolicy large_policy = large_row_policy(nlarge > 0 ? nlarge : 1);
   if (static_cast<index_t>(list.offset.extent(0)) != n + 1) list.offset = SlotView("segforce::NeighborList::offset", n + 1);
   auto offset = list.offset;
-  Kokkos::parallel_for(
-      "segforce::build_neighbor_list::count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
-        const SystemGeometry& g = geom(sys(i));
-        const double ri = radius(i);
-        if (ri > g.r_large) return;  // count_large
-        const BoxImage image(g);
-        const Vec3 xi = load(x, i);
-        slot_t cnt = 0;
-        scan(i, [&](index_t j) {
-          const double cut = ri + radius(j) + skin;
-          if (norm2(image(xi - load(x, j))) < cut * cut) ++cnt;
+  // 1. Each bed particle's partners, searched once, in gid order into its scratch row (insertion:
+  // a row holds a dozen or two), their count into offset(i + 1). A row longer than the capacity
+  // records its length in `longest`; the capacity then grows to it and the search runs again.
+  if (!bins.longest.is_allocated()) bins.longest = Kokkos::View<slot_t, MemSpace>("segforce::CellBins::longest");
+  if (bins.row_cap == 0) bins.row_cap = 24;
+  auto longest = bins.longest;
+  for (;;) {
+    const slot_t cap = bins.row_cap;
+    if (static_cast<slot_t>(bins.rows.extent(0)) < cap * n)
+      bins.rows = IndexView(Kokkos::ViewAllocateWithoutInitializing("segforce::CellBins::rows"), cap * n);
+    auto rows = bins.rows;
+    Kokkos::parallel_for(
+        "segforce::build_neighbor_list::search", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
+          const SystemGeometry& g = geom(sys(i));
+          const double ri = radius(i);
+          if (ri > g.r_large) return;  // count_large
+          const BoxImage image(g);
+          const Vec3 xi = load(x, i);
+          const slot_t b = cap * i;
+          slot_t len = 0;
+          scan(i, [&](index_t j) {
+            const double cut = ri + radius(j) + skin;
+            if (!(norm2(image(xi - load(x, j))) < cut * cut)) return;
+            if (len < cap) {  // insertion into the gid-ordered row
+              const gid_t key = gid(j);
+              slot_t m = b + len - 1;
+              while (m >= b && gid(rows(m)) > key) {
+                rows(m + 1) = rows(m);
+                --m;
+              }
+              rows(m + 1) = j;
+            }
+            ++len;
+          });
+          offset(i + 1) = len;
+          if (len > cap) Kokkos::atomic_fetch_max(&longest(), len);
         });
-        offset(i + 1) = cnt;
-      });
+    slot_t need = 0;
+    Kokkos::deep_copy(need, longest);
+    if (need == 0) break;
+    bins.row_cap = need + need / 4 + 1;  // the rows that did not fit, and headroom
+    Kokkos::deep_copy(longest, slot_t(0));
+  }
   if (nlarge > 0) {
     Kokkos::parallel_for(
         "segforce::build_neighbor_list::count_large", large_policy, KOKKOS_LAMBDA(const TeamMember& team) {
@@ -345,29 +374,16 @@ void build_neighbor_list(const ParticleState& state, const CellBins& bins, const
   auto old_hist = old_list.xi;
   const bool have_old = old_list.offset.extent(0) == static_cast<std::size_t>(n + 1) && old_gid.extent(0) == static_cast<std::size_t>(n);
 
+  auto rows = bins.rows;
+  const slot_t cap = bins.row_cap;
+  // 2. The rows into the list, with the springs of the pairs that persist.
   Kokkos::parallel_for(
       "segforce::build_neighbor_list::fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
         const SystemGeometry& g = geom(sys(i));
-        const double ri = radius(i);
-        if (ri > g.r_large) return;  // fill_large
-        const BoxImage image(g);
-        const Vec3 xi = load(x, i);
+        if (radius(i) > g.r_large) return;  // fill_large
         const slot_t b = offset(i);
-        slot_t e = b;
-        scan(i, [&](index_t j) {
-          const double cut = ri + radius(j) + skin;
-          if (norm2(image(xi - load(x, j))) < cut * cut) {
-            // insertion into the gid-ordered list
-            const gid_t key = gid(j);
-            slot_t m = e - 1;
-            while (m >= b && gid(idx(m)) > key) {
-              idx(m + 1) = idx(m);
-              --m;
-            }
-            idx(m + 1) = j;
-            ++e;
-          }
-        });
+        const slot_t e = offset(i + 1);
+        for (slot_t s = b; s < e; ++s) idx(s) = rows(cap * i + (s - b));
         // Carry the springs of persisting pairs: both lists are gid-ordered, so one merge walk.
         slot_t k = have_old ? old_offset(order(i)) : 0;
         const slot_t ke = have_old ? old_offset(order(i) + 1) : 0;

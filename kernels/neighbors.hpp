@@ -43,6 +43,11 @@ struct CellBins {
   // allocation and its free cost tens to hundreds of microseconds on a GPU, at every rebuild.
   IndexView cell_count;   // per global cell (size ncells+1)
   IndexView rank;         // per particle: its place among its cell's particles
+  // Scratch of build_neighbor_list's one search per bed particle (kept between rebuilds): each
+  // particle's partners in gid order, row_cap per particle, before they go into the list.
+  IndexView rows;
+  slot_t row_cap = 0;
+  Kokkos::View<slot_t, MemSpace> longest;  // the longest bed row of a search whose rows did not fit (0: all did)
   index_t ncells = 0;
 };
 
@@ -82,7 +87,9 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
 // Builds `list` (entries in ascending partner gid) from the sorted state and bins, and carries
 // each persisting pair's spring over from `old_list`, whose particle i is now at the position p
 // with bins.order(p) == i. `old_gid` is the gid array in the old order.
-void build_neighbor_list(const ParticleState& state, const CellBins& bins, const GeometryView& geom,
+// A bed particle's candidates are searched once: its partners go in gid order into a scratch row
+// of bins.row_cap slots (grown, and the search redone, when a row is longer), then into the list.
+void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
                          double skin, const NeighborList& old_list, const GidView& old_gid, NeighborList& list);
 
 // Fills list.owned, list.row_shift and list.link (every list is symmetric: j lists i whenever i

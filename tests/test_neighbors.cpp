@@ -243,6 +243,37 @@ INSTANTIATE_TEST_SUITE_P(
                       GasCase{"outside_z_grid", {4}, 14, 6, -8, 14, 230}),
     [](const ::testing::TestParamInfo<GasCase>& i) { return std::string(i.param.name); });
 
+// Reference: the brute-force search, as above. With a skin of 2.5 r a bed particle of the gas
+// (solid fraction 0.34) lists some 30 partners, more than the first capacity of the one-search rows (24, kernels/
+// neighbors.cpp): the search finds rows that do not fit, grows the capacity and searches again,
+// and the list must still be the brute-force one, before and after motion.
+TEST(NeighborRows, RowsLongerThanTheFirstCapacityGrowItAndEqualBruteForce) {
+  const double r = 1e-3;
+  std::mt19937_64 rng(99);
+  const GasCase c{"dense", {}, 20, 14, 0, 14, 450};
+  SystemSpec s = random_gas(c, r, 0.3, rng);
+  EngineConfig cfg;
+  cfg.dt = 2e-5;
+  cfg.skin = 2.5 * r;
+  const MaterialTable mats({Material{1e6, 0.4, 0.8, 0.5}});
+  Engine e(cfg, mats, {s});
+  std::size_t longest = 0;
+  for (int check = 0; check < 3; ++check) {
+    if (check > 0) {
+      e.run(200);
+      e.force_rebuild();
+    }
+    const HostState h = host_state(e);
+    const HostList l = host_list(e);
+    const auto ref = brute_force(e, h, cfg.skin);
+    for (std::size_t g = 0; g < ref.size(); ++g) {
+      ASSERT_EQ(l.partners[g], ref[g]) << "step " << e.step_count() << ": partners of gid " << g;
+      longest = std::max(longest, ref[g].size());
+    }
+  }
+  EXPECT_GT(longest, 24u) << "no row beyond the first capacity: the test would not grow it";
+}
+
 // A pile on a frozen floor with random horizontal velocities: many sliding frictional contacts
 // that start, slide at the Coulomb limit and end. d = 5 mm, paper material.
 SystemSpec sliding_pile(double d, int n_side, int layers, std::uint64_t seed) {
