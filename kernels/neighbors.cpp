@@ -305,8 +305,8 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
   auto longest = bins.longest;
   for (;;) {
     const slot_t cap = bins.row_cap;
-    if (static_cast<slot_t>(bins.rows.extent(0)) < cap * n)
-      bins.rows = IndexView(Kokkos::ViewAllocateWithoutInitializing("segforce::CellBins::rows"), cap * n);
+    if (static_cast<index_t>(bins.rows.extent(0)) != n || static_cast<slot_t>(bins.rows.extent(1)) < cap)
+      bins.rows = CellBins::RowView(Kokkos::ViewAllocateWithoutInitializing("segforce::CellBins::rows"), n, cap);
     auto rows = bins.rows;
     Kokkos::parallel_for(
         "segforce::build_neighbor_list::search", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
@@ -315,19 +315,18 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
           if (ri > g.r_large) return;  // count_large
           const BoxImage image(g);
           const Vec3 xi = load(x, i);
-          const slot_t b = cap * i;
           slot_t len = 0;
           scan(i, [&](index_t j) {
             const double cut = ri + radius(j) + skin;
             if (!(norm2(image(xi - load(x, j))) < cut * cut)) return;
             if (len < cap) {  // insertion into the gid-ordered row
               const gid_t key = gid(j);
-              slot_t m = b + len - 1;
-              while (m >= b && gid(rows(m)) > key) {
-                rows(m + 1) = rows(m);
+              slot_t m = len - 1;
+              while (m >= 0 && gid(rows(i, m)) > key) {
+                rows(i, m + 1) = rows(i, m);
                 --m;
               }
-              rows(m + 1) = j;
+              rows(i, m + 1) = j;
             }
             ++len;
           });
@@ -375,7 +374,6 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
   const bool have_old = old_list.offset.extent(0) == static_cast<std::size_t>(n + 1) && old_gid.extent(0) == static_cast<std::size_t>(n);
 
   auto rows = bins.rows;
-  const slot_t cap = bins.row_cap;
   // 2. The rows into the list, with the springs of the pairs that persist.
   Kokkos::parallel_for(
       "segforce::build_neighbor_list::fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
@@ -383,7 +381,7 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
         if (radius(i) > g.r_large) return;  // fill_large
         const slot_t b = offset(i);
         const slot_t e = offset(i + 1);
-        for (slot_t s = b; s < e; ++s) idx(s) = rows(cap * i + (s - b));
+        for (slot_t s = b; s < e; ++s) idx(s) = rows(i, s - b);
         // Carry the springs of persisting pairs: both lists are gid-ordered, so one merge walk.
         slot_t k = have_old ? old_offset(order(i)) : 0;
         const slot_t ke = have_old ? old_offset(order(i) + 1) : 0;

@@ -44,8 +44,12 @@ struct CellBins {
   IndexView cell_count;   // per global cell (size ncells+1)
   IndexView rank;         // per particle: its place among its cell's particles
   // Scratch of build_neighbor_list's one search per bed particle (kept between rebuilds): each
-  // particle's partners in gid order, row_cap per particle, before they go into the list.
-  IndexView rows;
+  // particle's partners in gid order, up to row_cap of them, before they go into the list. In the
+  // memory space's own layout: a particle's row contiguous on the host (LayoutRight), the threads
+  // of a GPU warp, which search consecutive particles, reading and writing adjacent words at each
+  // slot (LayoutLeft).
+  using RowView = Kokkos::View<index_t**, MemSpace>;
+  RowView rows;
   slot_t row_cap = 0;
   Kokkos::View<slot_t, MemSpace> longest;  // the longest bed row of a search whose rows did not fit (0: all did)
   index_t ncells = 0;

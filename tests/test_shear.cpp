@@ -484,9 +484,11 @@ TEST(ShearCase, BulkMarginLeavingNoBulk) {
 TEST(ShearCase, ForceSchemeIsOneOfTheEngineSchemes) {
   const std::string e = shear_error_of(kSmallBox + "[numerics]\nforce_scheme = \"pair\"\n", "scheme");
   EXPECT_NE(e.find("numerics.force_scheme"), std::string::npos) << e;
-  EXPECT_NE(e.find("automatic, gather, pair-once"), std::string::npos) << e;
+  EXPECT_NE(e.find("automatic, gather, pair-once, sliced"), std::string::npos) << e;
   CaseReader ok = CaseReader::from_string(kSmallBox + "[numerics]\nforce_scheme = \"pair-once\"\n", "ok.toml");
   EXPECT_EQ(segforce::read_shear_case(ok).force_scheme, segforce::ForceScheme::pair_once);
+  CaseReader sliced = CaseReader::from_string(kSmallBox + "[numerics]\nforce_scheme = \"sliced\"\n", "sliced.toml");
+  EXPECT_EQ(segforce::read_shear_case(sliced).force_scheme, segforce::ForceScheme::sliced);
   EXPECT_THROW(segforce::force_scheme_of("pair"), std::invalid_argument);
 }
 
