@@ -30,7 +30,9 @@ namespace segforce {
 enum class ForceScheme { automatic, gather, pair_once, sliced };
 
 // What `automatic` means with this build's execution space: pair_once on host backends, gather
-// on device backends.
+// on device backends. Not sliced: on an H200 its bed kernel ran 6 % faster than gather's on a
+// 1e6 packing at rest, but the campaign's sheared batch, which rebuilds every 25 steps and copies
+// the rows at each rebuild, ran 6 % slower (bench/RESULTS.md, 2026-12-23).
 inline ForceScheme default_force_scheme() {
   return Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible ? ForceScheme::pair_once
                                                                              : ForceScheme::gather;
