@@ -9,6 +9,14 @@
 
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
+#include <poll.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
 namespace {
 
 using namespace segforce;
@@ -71,6 +79,92 @@ TEST(Progress, NoWallTimeYetGivesZeroRatesNotInfinity) {
   const ProgressReading q = p.reading(0.0, 7);  // steps but no time on this engine yet
   EXPECT_EQ(q.steps_per_s, 0.0);
   EXPECT_DOUBLE_EQ(q.fraction, 0.5);
+}
+
+// stderr on the slave side of a pseudo-terminal for the test's scope, so that isatty() is true
+// as on a user's terminal; text() is what reached the terminal.
+class TerminalStderr {
+ public:
+  TerminalStderr() {
+    master_ = posix_openpt(O_RDWR | O_NOCTTY);
+    if (master_ < 0 || grantpt(master_) != 0 || unlockpt(master_) != 0) return;
+    slave_ = open(ptsname(master_), O_RDWR | O_NOCTTY);
+    if (slave_ < 0) return;
+    std::fflush(stderr);
+    saved_ = dup(STDERR_FILENO);
+    dup2(slave_, STDERR_FILENO);
+  }
+  ~TerminalStderr() {
+    restore();
+    if (slave_ >= 0) close(slave_);
+    if (master_ >= 0) close(master_);
+  }
+  bool ok() const { return saved_ >= 0; }
+  void restore() {
+    if (saved_ < 0) return;
+    std::fflush(stderr);
+    dup2(saved_, STDERR_FILENO);
+    close(saved_);
+    saved_ = -1;
+  }
+  std::string text() {
+    restore();
+    std::string out;
+    char buf[4096];
+    pollfd pfd{master_, POLLIN, 0};
+    while (poll(&pfd, 1, 100) > 0 && (pfd.revents & POLLIN)) {
+      const ssize_t k = read(master_, buf, sizeof buf);
+      if (k <= 0) break;
+      out.append(buf, static_cast<std::size_t>(k));
+    }
+    return out;
+  }
+
+ private:
+  int master_ = -1, slave_ = -1, saved_ = -1;
+};
+
+std::size_t count(const std::string& s, const std::string& what) {
+  std::size_t n = 0;
+  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + 1)) ++n;
+  return n;
+}
+
+// Reference: update()'s documented behaviour (host/run/progress.hpp, progress.cpp): on a terminal
+// the line is rewritten in place (a carriage return first) at most every 0.5 s of the clock, with
+// reading()'s numbers; finish() ends it with a newline. Here 1000 spheres, 100 steps in the first
+// second, a quarter of the run: 100 steps/s, 1e5 particle-steps/s, ETA 3 s.
+TEST(Progress, PrintsTheLineOnATerminalAtMostEveryHalfSecond) {
+  TerminalStderr term;
+  if (!term.ok()) GTEST_SKIP() << "no pseudo-terminal on this machine";
+  double now = 100.0;
+  Progress p(1.0, 1000, true, [&] { return now; });
+  now = 100.2;
+  p.update(0.05, 20);  // 0.2 s after the start: too soon
+  now = 101.0;
+  p.update(0.25, 100);
+  now = 101.3;
+  p.update(0.3, 130);  // 0.3 s after the last line: too soon
+  p.finish();
+  const std::string out = term.text();
+  EXPECT_EQ(count(out, "t = "), 1u) << out;
+  EXPECT_NE(out.find("\r  t = 0.2500 / 1.0000 s   25.0%       100 steps/s  1e+05 particle-steps/s  ETA      3 s"),
+            std::string::npos)
+      << out;
+  EXPECT_EQ(out.back(), '\n') << "finish() ends the line";
+}
+
+// Reference: the same; a progress line asked not to print (enabled = false: -q) prints nothing,
+// even on a terminal, and finish() adds no newline to a line never printed.
+TEST(Progress, DisabledPrintsNothingOnATerminal) {
+  TerminalStderr term;
+  if (!term.ok()) GTEST_SKIP() << "no pseudo-terminal on this machine";
+  double now = 0.0;
+  Progress p(1.0, 1000, false, [&] { return now; });
+  now = 2.0;
+  p.update(0.5, 100);
+  p.finish();
+  EXPECT_EQ(term.text(), "");
 }
 
 }  // namespace
