@@ -19,7 +19,8 @@ KOKKOS_INLINE_FUNCTION void add_body_forces(Vec3& force, const SystemControl& c,
 
 // i's side of its pairs, loaded once per particle. Only what every slot needs is held: i's
 // velocity, spin and box are read again where they are used (the touching slots, the row's
-// end), which keeps the kernel's registers down; on a GPU they are L1 hits.
+// end), which keeps the kernel's registers down (sm_90: 110 instead of 120; on an H200 the
+// kernel ran 1 % faster, with more L1 load sectors: bench/RESULTS.md, 2026-12-23).
 struct Side {
   Vec3 x;
   double r, m;
@@ -199,7 +200,7 @@ void gather_forces(const GatherForces<Sync, Advance>& kernel, index_t n, const C
     Kokkos::parallel_for("segforce::compute_forces", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
   if (bins.nlarge == 0) return;
   using Large = GatherLarge<Sync, Advance>;
-  Kokkos::TeamPolicy<ExecSpace> policy = large_row_policy(bins.nlarge);
+  Kokkos::TeamPolicy<ExecSpace> policy = team_policy(bins.nlarge);
   policy.set_scratch_size(0, Kokkos::PerTeam(Large::Scratch::shmem_size(Large::kTile)));
   Kokkos::parallel_for("segforce::compute_forces::large", policy, Large{kernel, bins.large_idx});
 }

@@ -9,7 +9,7 @@
 // once, from the side of the lower gid, into one row per pair, then every particle gathers
 // +F from the pairs it owns and -F from the pairs of the others, in the same slot order:
 // the same sums of the same numbers, so both schemes give bitwise the same forces and springs
-// (tests/test_determinism.cpp, ForceSchemes.PairOnceEqualsGatherBitwise), and pair-once does
+// (tests/test_determinism.cpp, ForceSchemes/ForceSchemeEqualsGather.Bitwise), and pair-once does
 // half the contact-law work for 56 bytes more per neighbour slot (96 bytes of rows per pair and
 // a link per slot); it reads and writes each pair's spring once per step, in the pair's row.
 // On the 2-core development VM (bench/RESULTS.md, "Force schemes"), one thread, 10^4 spheres,

@@ -294,7 +294,7 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
   // hold up a one-thread-per-particle launch for milliseconds on a GPU, whatever the batch's
   // size; its row is built by a team of threads instead: candidates spread over the team, the
   // row sorted by rank (gids are distinct) and the springs carried by binary search.
-  TeamPolicy large_policy = large_row_policy(nlarge > 0 ? nlarge : 1);
+  TeamPolicy large_policy = team_policy(nlarge > 0 ? nlarge : 1);
   if (static_cast<index_t>(list.offset.extent(0)) != n + 1) list.offset = SlotView("segforce::NeighborList::offset", n + 1);
   auto offset = list.offset;
   // 1. Each bed particle's partners, searched once, in gid order into its scratch row (insertion:

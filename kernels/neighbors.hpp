@@ -47,7 +47,8 @@ struct CellBins {
   // particle's partners in gid order, up to row_cap of them, before they go into the list. In the
   // memory space's own layout: a particle's row contiguous on the host (LayoutRight), the threads
   // of a GPU warp, which search consecutive particles, reading and writing adjacent words at each
-  // slot (LayoutLeft).
+  // slot (LayoutLeft; not yet timed on a GPU). The capacity only grows: one long row (a sphere
+  // just below r_large, a large skin) costs n x row_cap x 4 bytes for the engine's life.
   using RowView = Kokkos::View<index_t**, MemSpace>;
   RowView rows;
   slot_t row_cap = 0;
@@ -65,18 +66,6 @@ KOKKOS_INLINE_FUNCTION void cell_coords(const SystemGeometry& g, const Vec3& x, 
 }
 KOKKOS_INLINE_FUNCTION index_t cell_index(const SystemGeometry& g, int cx, int cy, int cz) {
   return g.cell_begin + (cz * g.ncell[1] + cy) * g.ncell[0] + cx;
-}
-
-// The launch for the large particles' rows (a team per particle, `league` of them): the team
-// size the backend picks on a device; on the host backends every thread of the pool up to 8,
-// so that the CPU runs, and the OpenMP tests with several threads check, these kernels with
-// teams of more than one thread as a GPU does. The results do not depend on the team size.
-inline Kokkos::TeamPolicy<ExecSpace> large_row_policy(index_t league) {
-  if (Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible) {
-    const int threads = concurrency();
-    return Kokkos::TeamPolicy<ExecSpace>(league, threads < 8 ? threads : 8);
-  }
-  return Kokkos::TeamPolicy<ExecSpace>(league, Kokkos::AUTO);
 }
 
 // Host side: sizes the cell grid of each system from its bin radius and the skin.

@@ -113,4 +113,17 @@ KOKKOS_INLINE_FUNCTION double wrap(double x, double lo, double len) {
   return w < lo + len ? w : lo;
 }
 
+// A launch of a team per item (`league` of them: the large particles' rows, the one-launch
+// reductions' systems): the team size the backend picks on a device; on the host backends every
+// thread of the pool up to 8, so that the CPU runs, and the OpenMP tests with several threads
+// check, these kernels with teams of more than one thread as a GPU does. No result depends on
+// the team size.
+inline Kokkos::TeamPolicy<ExecSpace> team_policy(index_t league) {
+  if (Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible) {
+    const int threads = concurrency();
+    return Kokkos::TeamPolicy<ExecSpace>(league, threads < 8 ? threads : 8);
+  }
+  return Kokkos::TeamPolicy<ExecSpace>(league, Kokkos::AUTO);
+}
+
 }  // namespace segforce

@@ -52,17 +52,6 @@ struct ReductionPlan {
 
 enum class Op { Sum, Max };
 
-// The one-launch reduction's teams: the team size the backend picks on a device; on the host
-// backends every thread of the pool up to 8, so that the OpenMP tests with several threads run
-// the team's barriers between threads, as a GPU does. The result does not depend on it.
-inline Kokkos::TeamPolicy<ExecSpace> reduction_team_policy(index_t league) {
-  if (Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible) {
-    const int threads = concurrency();
-    return Kokkos::TeamPolicy<ExecSpace>(league, threads < 8 ? threads : 8);
-  }
-  return Kokkos::TeamPolicy<ExecSpace>(league, Kokkos::AUTO);
-}
-
 // f(i, double (&acc)[NV]) folds particle i into acc (add for Sum columns; for Max columns it
 // should write max(acc, value)). `index_of_gid` maps a gid to its current index.
 template <int NV, class F>
@@ -89,7 +78,7 @@ std::vector<std::array<double, NV>> reduce_systems(const ReductionPlan& plan, co
     using Team = Kokkos::TeamPolicy<ExecSpace>::member_type;
     const index_t levels = plan.tree_levels;
     Kokkos::parallel_for(
-        "segforce::reduce_systems::teams", reduction_team_policy(plan.nsystems), KOKKOS_LAMBDA(const Team& team) {
+        "segforce::reduce_systems::teams", team_policy(plan.nsystems), KOKKOS_LAMBDA(const Team& team) {
           const index_t s = team.league_rank();
           const index_t c0 = scb(s), c1 = scb(s + 1);
           Kokkos::parallel_for(Kokkos::TeamThreadRange(team, c0, c1), [&](index_t c) {

@@ -151,6 +151,7 @@ TEST(Progress, PrintsTheLineOnATerminalAtMostEveryHalfSecond) {
   EXPECT_NE(out.find("\r  t = 0.2500 / 1.0000 s   25.0%       100 steps/s  1e+05 particle-steps/s  ETA      3 s"),
             std::string::npos)
       << out;
+  ASSERT_FALSE(out.empty());
   EXPECT_EQ(out.back(), '\n') << "finish() ends the line";
 }
 

@@ -46,10 +46,12 @@ MaterialTable materials() {
   return MaterialTable({m});
 }
 
-TEST(Restart, EngineContinuesBitwiseWithContactHistory) {
+void continue_bitwise(ForceScheme scheme) {
+  EngineConfig cfg = config();
+  cfg.force_scheme = scheme;
   const SystemSpec spec = sheared_pile();
   const long K = 1500, M = 1500;
-  Engine a(config(), materials(), {spec});
+  Engine a(cfg, materials(), {spec});
   a.run(K);
   const EngineState saved = a.save();
   const long rebuilds_at_save = a.rebuild_count();
@@ -63,18 +65,28 @@ TEST(Restart, EngineContinuesBitwiseWithContactHistory) {
   // Restored into an engine built from the saved particles (as a restart does).
   SystemSpec from_state = spec;
   from_state.particles = particles_of(saved, 0);
-  Engine b(config(), materials(), {from_state});
+  Engine b(cfg, materials(), {from_state});
   b.restore(saved);
   EXPECT_TRUE(test::same_bits(b.save(), saved)) << "restore did not reproduce the saved state";
   b.run(M);
   EXPECT_TRUE(test::same_bits(b.save(), uninterrupted));
 
   // And into an engine built from the original systems.
-  Engine c(config(), materials(), {spec});
+  Engine c(cfg, materials(), {spec});
   c.run(10);  // whatever it did before is overwritten
   c.restore(saved);
   c.run(M);
   EXPECT_TRUE(test::same_bits(c.save(), uninterrupted));
+}
+
+// Every force scheme: each keeps the springs somewhere else while it steps (pair-once in its pair
+// rows, sliced in its slices), and a checkpoint and a restore go through the list's copies.
+TEST(Restart, EngineContinuesBitwiseWithContactHistory) {
+  for (const ForceScheme scheme : {ForceScheme::pair_once, ForceScheme::gather, ForceScheme::sliced}) {
+    SCOPED_TRACE(scheme == ForceScheme::gather ? "gather" : (scheme == ForceScheme::pair_once ? "pair-once" : "sliced"));
+    continue_bitwise(scheme);
+    if (HasFatalFailure()) return;
+  }
 }
 
 TEST(Restart, EngineRefusesAStateOfOtherParticles) {
