@@ -16,6 +16,7 @@
 // this process (the tool interface fences around every kernel and region) add the time of
 // each kernel label to neighbour build (the Engine::rebuild region; the rebuild test is in kick_drift),
 // contact forces, integration, and the diagnostics calls are timed on the host.
+#include "host/run/shear.hpp"  // force_scheme_of
 #include "kernels/engine.hpp"
 #include "segforce/version.hpp"
 
@@ -609,10 +610,7 @@ int main(int argc, char** argv) {
     EngineConfig cfg;
     cfg.dt = dt;
     cfg.skin = skin;
-    cfg.force_scheme = scheme == "gather" ? ForceScheme::gather
-                       : scheme == "pair-once" ? ForceScheme::pair_once
-                       : scheme == "sliced"    ? ForceScheme::sliced
-                                               : ForceScheme::automatic;
+    cfg.force_scheme = scheme == "auto" ? ForceScheme::automatic : force_scheme_of(scheme);
     cfg.synchronised = !unsynchronised;
     const auto t_setup = Clock::now();
 
@@ -783,7 +781,7 @@ int main(int argc, char** argv) {
       j["n_total"] = n_total;
       j["box_m"] = {info.L, info.L};
       j["dt_s"] = e.config().dt;
-      j["force_scheme"] = e.pair_once() ? "pair-once" : (e.sliced() ? "sliced" : "gather");
+      j["force_scheme"] = force_scheme_name(e.force_scheme());
       j["synchronised"] = e.config().synchronised;
       j["skin_m"] = e.config().skin;
       j["read_data"] = read_path;

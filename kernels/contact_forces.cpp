@@ -144,7 +144,7 @@ struct SlicedGather {
     if (a.r > g.law.geom(a.sys).r_large) return;  // GatherLarge
     constexpr slot_t W = SlicedRows::kWidth;
     Vec3 force, torque;
-    const slot_t begin = base(i / W) + i % W, end = begin + len(i) * W;
+    const slot_t begin = SlicedRows::first_slot(base, i), end = begin + len(i) * W;
     for (slot_t k = begin; k < end; k += W) g.slot(a, idx, hist, k, force, torque);
     g.finish(a, i, force, torque);
   }
@@ -349,7 +349,7 @@ void SlicedRows::build(const ParticleState& state, const GeometryView& geom, con
   auto slot_xi = xi;
   Kokkos::parallel_for(
       "segforce::SlicedRows::fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
-        const slot_t b = first(i / W) + i % W;
+        const slot_t b = SlicedRows::first_slot(first, i);
         for (slot_t q = 0; q < row_len(i); ++q) {
           slot_idx(b + q * W) = list_idx(offset(i) + q);
           store(slot_xi, b + q * W, load(list_xi, offset(i) + q));
@@ -372,7 +372,7 @@ void springs_from_slices(const NeighborList& list, const SlicedRows& rows) {
   Kokkos::parallel_for(
       "segforce::springs_from_slices", Kokkos::RangePolicy<ExecSpace>(0, static_cast<index_t>(row_len.extent(0))),
       KOKKOS_LAMBDA(index_t i) {
-        const slot_t b = first(i / W) + i % W;
+        const slot_t b = SlicedRows::first_slot(first, i);
         for (slot_t q = 0; q < row_len(i); ++q) store(list_xi, offset(i) + q, load(slot_xi, b + q * W));
       });
 }

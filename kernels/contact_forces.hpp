@@ -29,6 +29,16 @@ namespace segforce {
 // the same slots in the same order, so the same forces and springs bit for bit.
 enum class ForceScheme { automatic, gather, pair_once, sliced };
 
+// The scheme's name as a case file spells it (numerics.force_scheme).
+inline const char* force_scheme_name(ForceScheme s) {
+  switch (s) {
+    case ForceScheme::gather: return "gather";
+    case ForceScheme::pair_once: return "pair-once";
+    case ForceScheme::sliced: return "sliced";
+    default: return "automatic";
+  }
+}
+
 // What `automatic` means with this build's execution space: pair_once on host backends, gather
 // on device backends. Not sliced: on an H200 its bed kernel ran 6 % faster than gather's on a
 // 1e6 packing at rest, but the campaign's sheared batch, which rebuilds every 25 steps and copies
@@ -90,6 +100,10 @@ struct SlicedRows {
   IndexView idx;   // partner per slot
   SpringView xi;   // tangential spring per slot, m (this side's copy)
   slot_t slots = 0;  // slots in use, padding included
+  // Where particle i's slot 0 is (its slot q is kWidth q further on).
+  KOKKOS_INLINE_FUNCTION static slot_t first_slot(const SlotView& base, index_t i) {
+    return base(i / kWidth) + i % kWidth;
+  }
   // Lays out the bed rows of `list` (built for `state`), partners and springs.
   void build(const ParticleState& state, const GeometryView& geom, const NeighborList& list);
   std::size_t bytes() const;

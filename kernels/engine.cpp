@@ -51,10 +51,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   if (!(config_.dt > 0) || !std::isfinite(config_.dt)) throw std::invalid_argument("Engine: dt must be > 0");
   force_params_.materials = materials;
   force_params_.synchronised = config_.synchronised;
-  const ForceScheme scheme =
-      config_.force_scheme == ForceScheme::automatic ? default_force_scheme() : config_.force_scheme;
-  pair_once_ = scheme == ForceScheme::pair_once;
-  sliced_ = scheme == ForceScheme::sliced;
+  scheme_ = config_.force_scheme == ForceScheme::automatic ? default_force_scheme() : config_.force_scheme;
 
   const index_t S = static_cast<index_t>(systems.size());
   index_t n = 0;
@@ -156,7 +153,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
 
   state_.allocate(n);
   scratch_.allocate(n);
-  if (!pair_once_) {  // the gather scheme's fused kick writes the velocities here (compute_forces)
+  if (!pair_once()) {  // the gather scheme's fused kick writes the velocities here (compute_forces)
     v_next_ = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::Engine::v_next"), n);
     w_next_ = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::Engine::w_next"), n);
   }
@@ -234,7 +231,7 @@ void Engine::push_controls() {
 
 void Engine::sync_springs() const {
   if (springs_in_slots_) return;
-  if (sliced_)
+  if (sliced())
     springs_from_slices(list_, rows_);
   else
     springs_to_slots(list_, pairs_);
@@ -247,12 +244,12 @@ void Engine::rebuild() {
   sort_by_cell(state_, scratch_, bins_, geom_, nsystems());
   std::swap(list_, old_list_);
   build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.gid, list_);
-  if (pair_once_) {
+  if (pair_once()) {
     build_pair_links(state_, list_);
     pairs_.reserve((static_cast<slot_t>(list_.idx.extent(0)) + 1) / 2);  // a row per pair
     springs_to_rows(list_, pairs_);
   }
-  if (sliced_) rows_.build(state_, geom_, list_);
+  if (sliced()) rows_.build(state_, geom_, list_);
   map_gids(state_.gid, index_of_gid_, state_.size());
   reset_frames();
   ++rebuilds_;
@@ -271,11 +268,11 @@ void Engine::step() {
   if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(),
                       /*fuse_kick=*/true, v_next_, w_next_, sliced_rows())) {
     kick(state_, geom_);
-  } else if (!pair_once_) {  // the gather scheme kicked into the other velocity buffers
+  } else if (!pair_once()) {  // the gather scheme kicked into the other velocity buffers
     std::swap(state_.v, v_next_);
     std::swap(state_.w, w_next_);
   }
-  if (pair_once_ || sliced_) springs_in_slots_ = false;
+  if (pair_once() || sliced()) springs_in_slots_ = false;
   ++step_;
 }
 

@@ -155,9 +155,10 @@ class Engine {
     sync_springs();
     return list_;
   }
-  // The force scheme in use: pair-once (true) or gather.
-  bool pair_once() const { return pair_once_; }
-  bool sliced() const { return sliced_; }
+  // The force scheme in use (config().force_scheme with automatic resolved).
+  ForceScheme force_scheme() const { return scheme_; }
+  bool pair_once() const { return scheme_ == ForceScheme::pair_once; }
+  bool sliced() const { return scheme_ == ForceScheme::sliced; }
   const IndexView& index_of_gid() const { return index_of_gid_; }
   index_t nsystems() const { return static_cast<index_t>(geom_host_.size()); }
   const SystemGeometry& geometry(index_t s) const { return geom_host_[s]; }
@@ -190,12 +191,11 @@ class Engine {
   ParticleState state_, scratch_;
   CellBins bins_;
   NeighborList list_, old_list_;
-  bool pair_once_ = false;  // the force scheme in use (config_.force_scheme resolved)
+  ForceScheme scheme_ = ForceScheme::gather;  // the force scheme in use (config_.force_scheme resolved)
   PairBuffer pairs_;        // pair-once only
-  const PairBuffer* pair_buffer() const { return pair_once_ ? &pairs_ : nullptr; }
-  bool sliced_ = false;     // the sliced scheme
+  const PairBuffer* pair_buffer() const { return pair_once() ? &pairs_ : nullptr; }
   SlicedRows rows_;         // sliced only
-  const SlicedRows* sliced_rows() const { return sliced_ ? &rows_ : nullptr; }
+  const SlicedRows* sliced_rows() const { return sliced() ? &rows_ : nullptr; }
   // Pair-once advances the springs in pairs_ only, the sliced scheme the bed rows' in rows_;
   // list_.xi is current when this is true.
   // sync_springs() makes it so (every reader of list_.xi calls it first).

@@ -16,8 +16,9 @@
 // team per system sums its chunks, then walks the same tree levels between team barriers. The
 // chunks, the pairing and so every bit of the result are the same (ReductionPlan::one_launch
 // chooses; tests/test_reductions.cpp checks both ways against each other and against the
-// pairing done on the host). One launch instead of 2 + log2(chunks) matters where a step of a
-// small batch costs tens of microseconds.
+// pairing done on the host). It is one launch per read instead of 2 + log2(chunks); the time
+// that saves was not measured alone (bench/RESULTS.md, 2026-12-23: the small engines' gain
+// includes it).
 #include "kernels/particles.hpp"
 
 #include <array>
@@ -52,28 +53,52 @@ struct ReductionPlan {
 
 enum class Op { Sum, Max };
 
+namespace detail {
+
+// The reduction's steps, shared by both ways of launching them: a chunk's serial sum, one level
+// of a system's tree at one chunk, a system's result.
+template <int NV, class F>
+struct ChunkTree {
+  ReductionPlan::Scratch chunk, out;
+  IndexView cb, ce, scb, index_of_gid;
+  Kokkos::Array<int, NV> is_max;
+  F f;
+
+  KOKKOS_INLINE_FUNCTION double identity(int a) const { return is_max[a] ? -1.0e300 : 0.0; }
+  // Chunk c: its gids in order, one after the other.
+  KOKKOS_INLINE_FUNCTION void sum_chunk(index_t c) const {
+    double acc[NV];
+    for (int a = 0; a < NV; ++a) acc[a] = identity(a);
+    for (gid_t g = cb(c); g < ce(c); ++g) f(index_of_gid(g), acc);
+    for (int a = 0; a < NV; ++a) chunk(c, a) = acc[a];
+  }
+  // The tree level of `stride` at chunk c of the system whose chunks are [c0, c1).
+  KOKKOS_INLINE_FUNCTION void combine(index_t c, index_t c0, index_t c1, index_t stride) const {
+    if ((c - c0) % (2 * stride) != 0 || c + stride >= c1) return;
+    for (int a = 0; a < NV; ++a) {
+      const double p = chunk(c, a), q = chunk(c + stride, a);
+      chunk(c, a) = is_max[a] ? (q > p ? q : p) : p + q;
+    }
+  }
+  KOKKOS_INLINE_FUNCTION void result(index_t s) const {
+    const index_t c0 = scb(s), c1 = scb(s + 1);
+    for (int a = 0; a < NV; ++a) out(s, a) = c0 < c1 ? chunk(c0, a) : identity(a);
+  }
+};
+
+}  // namespace detail
+
 // f(i, double (&acc)[NV]) folds particle i into acc (add for Sum columns; for Max columns it
 // should write max(acc, value)). `index_of_gid` maps a gid to its current index.
 template <int NV, class F>
 std::vector<std::array<double, NV>> reduce_systems(const ReductionPlan& plan, const IndexView& index_of_gid,
                                                   std::array<Op, NV> ops, F f) {
   static_assert(NV >= 1 && NV <= kMaxReduceColumns, "reduce_systems: too many columns");
-  auto chunk = plan.chunk_scratch;
-  auto out = plan.out_scratch;
-  auto cb = plan.chunk_gid_begin;
-  auto ce = plan.chunk_gid_end;
-  auto csys = plan.chunk_system;
-  auto scb = plan.system_chunk_begin;
   Kokkos::Array<int, NV> is_max;
   for (int a = 0; a < NV; ++a) is_max[a] = ops[a] == Op::Max;
-  auto host = plan.out_host;
-  const auto to_host = [&]() {
-    Kokkos::deep_copy(host, out);
-    std::vector<std::array<double, NV>> r(plan.nsystems);
-    for (index_t s = 0; s < plan.nsystems; ++s)
-      for (int a = 0; a < NV; ++a) r[s][a] = host(s, a);
-    return r;
-  };
+  const detail::ChunkTree<NV, F> t{plan.chunk_scratch, plan.out_scratch, plan.chunk_gid_begin, plan.chunk_gid_end,
+                                   plan.system_chunk_begin, index_of_gid, is_max, f};
+  auto scb = plan.system_chunk_begin;
   if (plan.one_launch) {
     using Team = Kokkos::TeamPolicy<ExecSpace>::member_type;
     const index_t levels = plan.tree_levels;
@@ -81,57 +106,38 @@ std::vector<std::array<double, NV>> reduce_systems(const ReductionPlan& plan, co
         "segforce::reduce_systems::teams", team_policy(plan.nsystems), KOKKOS_LAMBDA(const Team& team) {
           const index_t s = team.league_rank();
           const index_t c0 = scb(s), c1 = scb(s + 1);
-          Kokkos::parallel_for(Kokkos::TeamThreadRange(team, c0, c1), [&](index_t c) {
-            double acc[NV];
-            for (int a = 0; a < NV; ++a) acc[a] = is_max[a] ? -1.0e300 : 0.0;
-            for (gid_t g = cb(c); g < ce(c); ++g) f(index_of_gid(g), acc);
-            for (int a = 0; a < NV; ++a) chunk(c, a) = acc[a];
-          });
+          Kokkos::parallel_for(Kokkos::TeamThreadRange(team, c0, c1), [&](index_t c) { t.sum_chunk(c); });
           for (index_t level = 0; level < levels; ++level) {
             team.team_barrier();  // the level below is written
             const index_t stride = index_t(1) << level;
-            Kokkos::parallel_for(Kokkos::TeamThreadRange(team, c0, c1), [&](index_t c) {
-              if ((c - c0) % (2 * stride) != 0 || c + stride >= c1) return;
-              for (int a = 0; a < NV; ++a) {
-                const double p = chunk(c, a), q = chunk(c + stride, a);
-                chunk(c, a) = is_max[a] ? (q > p ? q : p) : p + q;
-              }
-            });
+            Kokkos::parallel_for(Kokkos::TeamThreadRange(team, c0, c1), [&](index_t c) { t.combine(c, c0, c1, stride); });
           }
           team.team_barrier();
-          Kokkos::single(Kokkos::PerTeam(team), [&]() {
-            for (int a = 0; a < NV; ++a) out(s, a) = c0 < c1 ? chunk(c0, a) : (is_max[a] ? -1.0e300 : 0.0);
-          });
+          Kokkos::single(Kokkos::PerTeam(team), [&]() { t.result(s); });
         });
-    return to_host();
-  }
-  Kokkos::parallel_for(
-      "segforce::reduce_systems::chunks", Kokkos::RangePolicy<ExecSpace>(0, plan.nchunks), KOKKOS_LAMBDA(index_t c) {
-        double acc[NV];
-        for (int a = 0; a < NV; ++a) acc[a] = is_max[a] ? -1.0e300 : 0.0;
-        for (gid_t g = cb(c); g < ce(c); ++g) f(index_of_gid(g), acc);
-        for (int a = 0; a < NV; ++a) chunk(c, a) = acc[a];
-      });
-  for (index_t level = 0; level < plan.tree_levels; ++level) {
-    const index_t stride = index_t(1) << level;
+  } else {
+    auto csys = plan.chunk_system;
     Kokkos::parallel_for(
-        "segforce::reduce_systems::tree", Kokkos::RangePolicy<ExecSpace>(0, plan.nchunks), KOKKOS_LAMBDA(index_t c) {
-          const index_t s = csys(c);
-          const index_t local = c - scb(s);
-          if (local % (2 * stride) != 0 || c + stride >= scb(s + 1)) return;
-          for (int a = 0; a < NV; ++a) {
-            const double p = chunk(c, a), q = chunk(c + stride, a);
-            chunk(c, a) = is_max[a] ? (q > p ? q : p) : p + q;
-          }
-        });
+        "segforce::reduce_systems::chunks", Kokkos::RangePolicy<ExecSpace>(0, plan.nchunks),
+        KOKKOS_LAMBDA(index_t c) { t.sum_chunk(c); });
+    for (index_t level = 0; level < plan.tree_levels; ++level) {
+      const index_t stride = index_t(1) << level;
+      Kokkos::parallel_for(
+          "segforce::reduce_systems::tree", Kokkos::RangePolicy<ExecSpace>(0, plan.nchunks), KOKKOS_LAMBDA(index_t c) {
+            const index_t s = csys(c);
+            t.combine(c, scb(s), scb(s + 1), stride);
+          });
+    }
+    Kokkos::parallel_for(
+        "segforce::reduce_systems::systems", Kokkos::RangePolicy<ExecSpace>(0, plan.nsystems),
+        KOKKOS_LAMBDA(index_t s) { t.result(s); });
   }
-  Kokkos::parallel_for(
-      "segforce::reduce_systems::systems", Kokkos::RangePolicy<ExecSpace>(0, plan.nsystems),
-      KOKKOS_LAMBDA(index_t s) {
-        for (int a = 0; a < NV; ++a)
-          out(s, a) = scb(s) < scb(s + 1) ? chunk(scb(s), a) : (is_max[a] ? -1.0e300 : 0.0);
-      });
-  return to_host();
+  auto host = plan.out_host;
+  Kokkos::deep_copy(host, plan.out_scratch);
+  std::vector<std::array<double, NV>> r(plan.nsystems);
+  for (index_t s = 0; s < plan.nsystems; ++s)
+    for (int a = 0; a < NV; ++a) r[s][a] = host(s, a);
+  return r;
 }
 
 }  // namespace segforce

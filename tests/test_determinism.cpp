@@ -221,7 +221,7 @@ TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
   const double dts[3] = {1e-5, 0.7e-5, 1.3e-5};
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
   for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced}) {
-    SCOPED_TRACE(scheme == ForceScheme::gather ? "gather" : (scheme == ForceScheme::pair_once ? "pair-once" : "sliced"));
+    SCOPED_TRACE(force_scheme_name(scheme));
     EngineConfig cfg;
     cfg.dt = 1e-3;  // used by no system of the batch (each has its own)
     cfg.skin = 2e-4;

@@ -90,7 +90,7 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
 // the launches counted, kick_drift and the force kernel once per step, the kick kernel never.
 TEST(KernelProfile, EveryForceSchemeKicksInItsForceKernels) {
   for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced}) {
-    const char* name = scheme == ForceScheme::gather ? "gather" : (scheme == ForceScheme::pair_once ? "pair-once" : "sliced");
+    const char* name = force_scheme_name(scheme);
     EngineConfig cfg;
     cfg.dt = 5e-6;
     cfg.force_scheme = scheme;

@@ -488,7 +488,7 @@ TEST(NeighborHistory, RebuildsOfAnUnchangedEngineAllocateNothing) {
     KokkosCounter counter;
     for (int k = 0; k < 3; ++k) e.force_rebuild();
     EXPECT_EQ(counter.counts().allocations, 0)
-        << (scheme == ForceScheme::gather ? "gather" : (scheme == ForceScheme::pair_once ? "pair-once" : "sliced"));
+        << (force_scheme_name(scheme));
     EXPECT_GT(counter.counts().launches, 3 * 10) << "the rebuilds ran";
   }
 }

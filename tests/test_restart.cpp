@@ -83,7 +83,7 @@ void continue_bitwise(ForceScheme scheme) {
 // rows, sliced in its slices), and a checkpoint and a restore go through the list's copies.
 TEST(Restart, EngineContinuesBitwiseWithContactHistory) {
   for (const ForceScheme scheme : {ForceScheme::pair_once, ForceScheme::gather, ForceScheme::sliced}) {
-    SCOPED_TRACE(scheme == ForceScheme::gather ? "gather" : (scheme == ForceScheme::pair_once ? "pair-once" : "sliced"));
+    SCOPED_TRACE(force_scheme_name(scheme));
     continue_bitwise(scheme);
     if (HasFatalFailure()) return;
   }
