@@ -218,49 +218,58 @@ KOKKOS_INLINE_FUNCTION void put3(const V& v, slot_t k, int at, const Vec3& a) {
   v(k, at + 2) = a.z;
 }
 
-// The pair-once scheme's pair pass: each pair from its owner's side, the law as the gather
-// kernel runs it (overlap first, Sync and Advance fixed at compile time), the spring read from
-// and advanced in the pair's row.
+// One pair from its owner's side, as the pair-once and scatter schemes evaluate it: the law as
+// the gather kernel runs it (overlap first, Sync and Advance fixed at compile time), the spring
+// read from and advanced in the pair's row m. Returns false, leaving `pf` alone, for a pair with
+// no force: wall against wall (the spring stays as it is) or apart (the spring becomes +0.0, as
+// each side's own evaluation leaves it).
+template <bool Sync, bool Advance>
+struct RowPair {
+  PairLaw law;
+  ByteView mobility;
+  PairBuffer::OwnView own;
+
+  KOKKOS_FORCEINLINE_FUNCTION bool operator()(const Side& a, index_t j, slot_t m, PairForce& pf) const {
+    const std::uint8_t mob_j = mobility(j);
+    if (a.mob != MOBILE && mob_j != MOBILE) return false;
+    PairKinematics kin;
+    law.geometry(a, j, kin);
+    double r2;
+    if (!PairLaw::overlaps(kin, r2)) {
+      if (Advance && !is_positive_zero(row3(own, m, PairBuffer::kSpring))) put3(own, m, PairBuffer::kSpring, Vec3());
+      return false;
+    }
+    Vec3 s = row3(own, m, PairBuffer::kSpring);
+    pf = law.touching(a, j, kin, r2, mob_j, s, Sync, Advance);
+    if (Advance) put3(own, m, PairBuffer::kSpring, s);
+    return true;
+  }
+  // The pair's whole row: its forces and torques (zero for a pair with no force).
+  KOKKOS_FORCEINLINE_FUNCTION void put(const PairBuffer::SharedView& out, slot_t m, const PairForce* pf) const {
+    const PairForce zero;
+    const PairForce& p = pf != nullptr ? *pf : zero;
+    put3(out, m, PairBuffer::kForce, p.force);
+    put3(out, m, PairBuffer::kTorqueJ, p.torque_j);
+    put3(own, m, PairBuffer::kTorqueI, p.torque);
+  }
+};
+
+// The pair-once scheme's pair pass: each pair from its owner's side into the pair's row.
 template <bool Sync, bool Advance>
 struct PairOncePairs {
-  PairLaw law;
+  RowPair<Sync, Advance> pair;
   SlotView offset, owned, shift;
   IndexView idx;
-  ByteView mobility;
   PairBuffer::SharedView out;
-  PairBuffer::OwnView out_own;
-
-  KOKKOS_FORCEINLINE_FUNCTION Vec3 spring(slot_t k) const { return row3(out_own, k, PairBuffer::kSpring); }
-  KOKKOS_FORCEINLINE_FUNCTION void clear(slot_t k) const {  // forces and torques, not the spring
-    for (int c = 0; c < PairBuffer::kSharedWidth; ++c) out(k, c) = 0.0;
-    put3(out_own, k, PairBuffer::kTorqueI, Vec3());
-  }
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
-    const Side a = law.side(i);
+    const Side a = pair.law.side(i);
     const slot_t end = offset(i + 1);
     const slot_t row = shift(i);  // slot k's pair is row k + row
     for (slot_t k = owned(i); k < end; ++k) {
-      const index_t j = idx(k);
-      const std::uint8_t mob_j = mobility(j);
-      if (a.mob != MOBILE && mob_j != MOBILE) {  // wall against wall: no contact law, the
-        clear(k + row);                          // spring stays as it is
-        continue;
-      }
-      PairKinematics kin;
-      law.geometry(a, j, kin);
-      double r2;
-      if (!PairLaw::overlaps(kin, r2)) {  // the spring becomes +0.0, as each side's own
-        clear(k + row);                   // evaluation leaves it
-        if (Advance && !is_positive_zero(spring(k + row))) put3(out_own, k + row, PairBuffer::kSpring, Vec3());
-        continue;
-      }
-      Vec3 s = spring(k + row);
-      const PairForce pf = law.touching(a, j, kin, r2, mob_j, s, Sync, Advance);
-      put3(out, k + row, PairBuffer::kForce, pf.force);
-      put3(out, k + row, PairBuffer::kTorqueJ, pf.torque_j);
-      put3(out_own, k + row, PairBuffer::kTorqueI, pf.torque);
-      if (Advance) put3(out_own, k + row, PairBuffer::kSpring, s);
+      PairForce pf;
+      const bool force = pair(a, idx(k), k + row, pf);
+      pair.put(out, k + row, force ? &pf : nullptr);
     }
   }
 };
@@ -268,6 +277,129 @@ struct PairOncePairs {
 template <bool Sync, bool Advance>
 void pair_once_pairs(const PairOncePairs<Sync, Advance>& kernel, index_t n) {
   Kokkos::parallel_for("segforce::compute_forces::pairs", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
+}
+
+// The scatter scheme (PairBuffer::chunks > 0). The particles are taken in the rows' order
+// (NeighborList::by_index: by index, the order of the last sort, or by gid), the order's
+// positions 0 .. n-1 cut into `chunks` ranges [lo(c), lo(c + 1)); a thread takes a range and goes
+// through its particles in order. Each pair is evaluated once, from its owner's side (the earlier
+// one), and its force is added to both particles at once, so that particle i receives its pairs
+// in its row's order: from the owners before it, in their order, then from its own part of the
+// row. That is the gather scheme's order over the same rows, so the sums are bitwise the gather
+// scheme's, whatever the number of chunks.
+// A pair whose partner lies in a later range than its owner's would be added by two threads;
+// those (ScatterHalo) are evaluated first, into their rows, by the partner's range, which adds
+// them to the partner before anything else (they come from the earliest owners). The owner's
+// range then adds the row's result when its turn comes (ScatterOwn). Between the two launches
+// every such row is written, and no thread writes another range's particles.
+KOKKOS_INLINE_FUNCTION gid_t chunk_lo(index_t c, index_t chunks, index_t n) {
+  return static_cast<gid_t>(static_cast<long long>(c) * n / chunks);
+}
+
+// A particle's position in the rows' order, and the particle at a position.
+struct ScatterOrder {
+  bool by_index;
+  GidView gid;
+  IndexView by_gid;
+  KOKKOS_FORCEINLINE_FUNCTION gid_t key(index_t i) const { return by_index ? gid_t(i) : gid(i); }
+  KOKKOS_FORCEINLINE_FUNCTION index_t at(gid_t g) const { return by_index ? index_t(g) : by_gid(g); }
+};
+
+template <bool Sync, bool Advance>
+struct ScatterHalo {
+  RowPair<Sync, Advance> pair;
+  SlotView offset, owned, link;
+  IndexView idx;
+  ScatterOrder ord;
+  PairBuffer::SharedView out;
+  Vec3View f, t;
+  index_t chunks, n;
+
+  KOKKOS_INLINE_FUNCTION void operator()(index_t c) const {
+    const gid_t lo = chunk_lo(c, chunks, n), hi = chunk_lo(c + 1, chunks, n);
+    for (gid_t g = lo; g < hi; ++g) {
+      const index_t i = ord.at(g);
+      Vec3 force, torque;
+      // Its partners before it, in order: those before lo are the earlier ranges'.
+      for (slot_t k = offset(i); k < owned(i); ++k) {
+        const index_t j = idx(k);
+        if (ord.key(j) >= lo) break;
+        const slot_t m = link(k);
+        PairForce pf;
+        const bool touch = pair(pair.law.side(j), i, m, pf);
+        pair.put(out, m, touch ? &pf : nullptr);
+        if (!touch) continue;
+        force -= pf.force;  // i's own evaluation of the pair would be -F exactly
+        torque += pf.torque_j;
+      }
+      store(f, i, force);
+      store(t, i, torque);
+    }
+  }
+};
+
+template <bool Sync, bool Advance>
+struct ScatterOwn {
+  RowPair<Sync, Advance> pair;
+  SlotView offset, owned, shift;
+  IndexView idx;
+  ScatterOrder ord;
+  PairBuffer::SharedView rec;
+  Vec3View f, t;
+  index_t chunks, n;
+  ByteView flags;
+  ControlView control;
+  ScalarView inertia;
+  bool kick;
+
+  KOKKOS_INLINE_FUNCTION void operator()(index_t c) const {
+    const gid_t lo = chunk_lo(c, chunks, n), hi = chunk_lo(c + 1, chunks, n);
+    const PairLaw& law = pair.law;
+    for (gid_t g = lo; g < hi; ++g) {
+      const index_t i = ord.at(g);
+      const Side a = law.side(i);
+      Vec3 force = load(f, i), torque = load(t, i);  // the pairs of the owners before it, summed already
+      const slot_t row = shift(i);
+      for (slot_t k = owned(i); k < offset(i + 1); ++k) {
+        const index_t j = idx(k);
+        const slot_t m = k + row;
+        if (ord.key(j) >= hi) {  // a later range's partner: ScatterHalo evaluated the pair
+          force += row3(rec, m, PairBuffer::kForce);
+          torque += row3(pair.own, m, PairBuffer::kTorqueI);
+          continue;
+        }
+        PairForce pf;
+        if (!pair(a, j, m, pf)) continue;
+        force += pf.force;
+        torque += pf.torque;
+        store(f, j, load(f, j) - pf.force);  // j's turn comes later: a - b is a + (-b) exactly
+        store(t, j, load(t, j) + pf.torque_j);
+      }
+      // Every pair of i is in its sums now.
+      const Vec3 vi = load(law.v, i);
+      if (a.mob == MOBILE) add_body_forces(force, control(a.sys), a.m, a.x, vi, flags(i));
+      store(f, i, force);
+      store(t, i, torque);
+      // Nobody reads i's velocity after this: the pairs left in this range have later owners
+      // and partners; an earlier range adds i's pairs from their rows.
+      if (kick && a.mob == MOBILE) half_kick(law.v, law.w, i, 0.5 * a.dt, a.m, inertia(i), force, torque);
+    }
+  }
+};
+
+template <bool Sync, bool Advance>
+void scatter_forces(const RowPair<Sync, Advance>& pair, const ParticleState& state, const NeighborList& list,
+                    const PairBuffer& pairs, const ControlView& control, bool kick) {
+  const index_t n = state.size();
+  const index_t chunks = pairs.chunks < n ? pairs.chunks : (n > 0 ? n : 1);
+  const ScatterOrder ord{list.by_index, state.gid, pairs.by_gid};
+  Kokkos::parallel_for("segforce::compute_forces::halo", Kokkos::RangePolicy<ExecSpace>(0, chunks),
+                       ScatterHalo<Sync, Advance>{pair, list.offset, list.owned, list.link, list.idx, ord,
+                                                  pairs.shared, state.f, state.t, chunks, n});
+  Kokkos::parallel_for("segforce::compute_forces::scatter", Kokkos::RangePolicy<ExecSpace>(0, chunks),
+                       ScatterOwn<Sync, Advance>{pair, list.offset, list.owned, list.row_shift, list.idx, ord,
+                                                 pairs.shared, state.f, state.t, chunks, n, state.flags,
+                                                 control, state.inertia, kick});
 }
 
 }  // namespace
@@ -418,16 +550,26 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
     return kick;
   }
 
-  // Pair-once: 1. each pair from its owner (the lower gid: a suffix of its slots), into the
-  // pair's row, where its spring is advanced; 2. below, every particle gathers.
+  const auto dispatch = [&](auto sync, auto adv) {  // std::integral_constant<bool, ...>: the kernels' flags
+    constexpr bool S = decltype(sync)::value, A = decltype(adv)::value;
+    const RowPair<S, A> pair{law, mobility, pairs->own};
+    if (pairs->chunks > 0)
+      scatter_forces(pair, state, list, *pairs, control, fuse_kick);
+    else
+      pair_once_pairs(PairOncePairs<S, A>{pair, offset, list.owned, list.row_shift, idx, pairs->shared}, n);
+  };
   if (params.synchronised && advance)
-    pair_once_pairs(PairOncePairs<true, true>{law, offset, list.owned, list.row_shift, idx, mobility, pairs->shared, pairs->own}, n);
+    dispatch(std::true_type(), std::true_type());
   else if (params.synchronised)
-    pair_once_pairs(PairOncePairs<true, false>{law, offset, list.owned, list.row_shift, idx, mobility, pairs->shared, pairs->own}, n);
+    dispatch(std::true_type(), std::false_type());
   else if (advance)
-    pair_once_pairs(PairOncePairs<false, true>{law, offset, list.owned, list.row_shift, idx, mobility, pairs->shared, pairs->own}, n);
+    dispatch(std::false_type(), std::true_type());
   else
-    pair_once_pairs(PairOncePairs<false, false>{law, offset, list.owned, list.row_shift, idx, mobility, pairs->shared, pairs->own}, n);
+    dispatch(std::false_type(), std::false_type());
+  if (pairs->chunks > 0) return fuse_kick;
+
+  // Pair-once: 1. (above) each pair from its owner (the lower gid: a suffix of its slots), into
+  // the pair's row, where its spring is advanced; 2. every particle gathers.
   auto link = list.link;
   auto owned = list.owned;
   auto shift = list.row_shift;

@@ -27,7 +27,9 @@ namespace segforce {
 
 // `sliced` is the gather scheme over a copy of the bed rows laid out in slices (SlicedRows):
 // the same slots in the same order, so the same forces and springs bit for bit.
-enum class ForceScheme { automatic, gather, pair_once, sliced };
+// `scatter` is pair-once's rows and springs with another force pass: each pair's force added to
+// both of its particles in gid order (PairBuffer::chunks), the same sums in the same order.
+enum class ForceScheme { automatic, gather, pair_once, sliced, scatter };
 
 // The scheme's name as a case file spells it (numerics.force_scheme).
 inline const char* force_scheme_name(ForceScheme s) {
@@ -35,6 +37,7 @@ inline const char* force_scheme_name(ForceScheme s) {
     case ForceScheme::gather: return "gather";
     case ForceScheme::pair_once: return "pair-once";
     case ForceScheme::sliced: return "sliced";
+    case ForceScheme::scatter: return "scatter";
     default: return "automatic";
   }
 }
@@ -67,6 +70,14 @@ struct PairBuffer {
   using OwnView = Kokkos::View<double* [kOwnWidth], Kokkos::LayoutRight, MemSpace>;
   SharedView shared;
   OwnView own;
+  // The scatter scheme: with chunks > 0, compute_forces does not gather but goes through the
+  // particles in the rows' order (NeighborList::by_index), `chunks` ranges of it at once, adding
+  // each pair's force to both of its particles as it is evaluated (contact_forces.cpp,
+  // ScatterHalo and ScatterOwn). Only the rows of pairs across two ranges then hold forces;
+  // every row holds its spring. by_gid: the index of each gid in the state (the engine's map,
+  // current after every sort), for rows in gid order.
+  index_t chunks = 0;
+  IndexView by_gid;
   // Sizes the buffer for `pairs` pairs (keeps it when large enough; the contents are undefined
   // after a reallocation: springs_to_rows fills the springs).
   void reserve(slot_t pairs);
@@ -118,12 +129,13 @@ struct ForceParams {
   bool synchronised = true;
 };
 
-// `pairs` null: the gather scheme; else the pair-once scheme (needs build_pair_links, a buffer for
-// list.slots / 2 pairs whose springs springs_to_rows has filled; it reads and advances the
-// springs there and leaves list.xi as it was). With `fuse_kick` the kernels also do the second
+// `pairs` null: the gather scheme; else the pair-once scheme, or with pairs->chunks > 0 the
+// scatter scheme (both need build_pair_links, a buffer for list.slots / 2 pairs whose springs
+// springs_to_rows has filled; they read and advance the springs there and leave list.xi as it
+// was). With `fuse_kick` the kernels also do the second
 // half kick (kernels/integrate.hpp, each particle's system's dt), each particle's as soon as its
 // force is summed: the pair-once scheme in place in its gather pass (the pair pass before has
-// read every velocity); the gather scheme, whose kernel reads the partners' velocities while
+// read every velocity), the scatter scheme in place as each particle's last pair is added; the gather scheme, whose kernel reads the partners' velocities while
 // others are summed, into `v_out` and `w_out` (every particle's: the kicked velocities of the
 // mobile ones, the others' as they are), which the caller then swaps with state.v and state.w;
 // without them (size other than the state's) it does not kick. Returns whether it kicked.

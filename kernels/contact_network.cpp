@@ -89,6 +89,19 @@ ContactNetwork contact_network(const ParticleState& state, const NeighborList& l
           fn(p) = pf.normal;
           ++p;
         });
+        // Rows in index order (NeighborList::by_index) give the partners out of gid order:
+        // an insertion sort of the few, a no-op for rows in gid order.
+        for (index_t a = first(g) + 1; a < p; ++a) {
+          const gid_t key = pairs(a, 1);
+          const double f = fn(a);
+          index_t b = a - 1;
+          for (; b >= first(g) && pairs(b, 1) > key; --b) {
+            pairs(b + 1, 1) = pairs(b, 1);
+            fn(b + 1) = fn(b);
+          }
+          pairs(b + 1, 1) = key;
+          fn(b + 1) = f;
+        }
       });
   return net;
 }

@@ -52,6 +52,8 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   force_params_.materials = materials;
   force_params_.synchronised = config_.synchronised;
   scheme_ = config_.force_scheme == ForceScheme::automatic ? default_force_scheme() : config_.force_scheme;
+  rows_by_index_ = config_.rows == EngineConfig::Rows::automatic ? scheme_ == ForceScheme::scatter
+                                                                 : config_.rows == EngineConfig::Rows::by_index;
 
   const index_t S = static_cast<index_t>(systems.size());
   index_t n = 0;
@@ -153,7 +155,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
 
   state_.allocate(n);
   scratch_.allocate(n);
-  if (!pair_once()) {  // the gather scheme's fused kick writes the velocities here (compute_forces)
+  if (!pair_rows()) {  // the gather scheme's fused kick writes the velocities here (compute_forces)
     v_next_ = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::Engine::v_next"), n);
     w_next_ = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::Engine::w_next"), n);
   }
@@ -243,14 +245,18 @@ void Engine::rebuild() {
   sync_springs();  // the carry-over reads the old list's slots
   sort_by_cell(state_, scratch_, bins_, geom_, nsystems());
   std::swap(list_, old_list_);
-  build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.gid, list_);
-  if (pair_once()) {
+  build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.gid, list_, rows_by_index_);
+  if (pair_rows()) {
     build_pair_links(state_, list_);
     pairs_.reserve((static_cast<slot_t>(list_.idx.extent(0)) + 1) / 2);  // a row per pair
     springs_to_rows(list_, pairs_);
   }
   if (sliced()) rows_.build(state_, geom_, list_);
   map_gids(state_.gid, index_of_gid_, state_.size());
+  if (scatter()) {
+    pairs_.by_gid = index_of_gid_;
+    pairs_.chunks = config_.scatter_chunks > 0 ? config_.scatter_chunks : ExecSpace().concurrency();
+  }
   reset_frames();
   ++rebuilds_;
   Kokkos::Profiling::popRegion();
@@ -268,11 +274,11 @@ void Engine::step() {
   if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(),
                       /*fuse_kick=*/true, v_next_, w_next_, sliced_rows())) {
     kick(state_, geom_);
-  } else if (!pair_once()) {  // the gather scheme kicked into the other velocity buffers
+  } else if (!pair_rows()) {  // the gather scheme kicked into the other velocity buffers
     std::swap(state_.v, v_next_);
     std::swap(state_.w, w_next_);
   }
-  if (pair_once() || sliced()) springs_in_slots_ = false;
+  if (pair_rows() || sliced()) springs_in_slots_ = false;
   ++step_;
 }
 
@@ -526,12 +532,16 @@ void Engine::saved_springs(std::vector<gid_t>& pairs, std::vector<double>& sprin
   const auto idx = to_host(list_.idx);
   sync_springs();
   const auto xi = to_host(list_.xi);
+  std::vector<std::pair<gid_t, slot_t>> row;  // (partner gid, slot): a row in index order sorted by gid
   for (index_t g = 0; g < state_.size(); ++g) {
     const index_t i = map(g);
-    for (slot_t k = offset(i); k < offset(i + 1); ++k) {
-      if (is_positive_zero(load(xi, k))) continue;
+    row.clear();
+    for (slot_t k = offset(i); k < offset(i + 1); ++k)
+      if (!is_positive_zero(load(xi, k))) row.emplace_back(gid(idx(k)), k);
+    if (list_.by_index) std::sort(row.begin(), row.end());
+    for (const auto& [partner, k] : row) {
       pairs.push_back(g);
-      pairs.push_back(gid(idx(k)));
+      pairs.push_back(partner);
       for (int a = 0; a < 3; ++a) springs.push_back(xi(k, a));
     }
   }

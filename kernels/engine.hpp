@@ -22,8 +22,17 @@ struct EngineConfig {
   double large_ratio = 1.6;  // a particle is "large" above large_ratio x its system's median radius
   double overlap_warn = 0.01, overlap_stop = 0.05;  // max overlap / radius thresholds
   // Contact-force scheme (contact_forces.hpp): automatic is default_force_scheme() (pair-once
-  // on CPUs, gather on GPUs). Both schemes give the same trajectory.
+  // on CPUs, gather on GPUs). Every scheme gives the same trajectory.
   ForceScheme force_scheme = ForceScheme::automatic;
+  // The scatter scheme's ranges of gids done at once (PairBuffer::chunks); 0: the execution
+  // space's concurrency (its thread count on the host). The trajectory does not depend on it.
+  index_t scatter_chunks = 0;
+  // The neighbour rows' order (NeighborList::by_index), and so each force sum's: automatic is by
+  // index for the scatter scheme, whose pass then goes through memory in order, and by gid for
+  // the others. By gid, the trajectory does not depend on when rebuilds happen (the skin); by
+  // index it does, and it still does not depend on the thread count or the batch.
+  enum class Rows { automatic, by_gid, by_index };
+  Rows rows = Rows::automatic;
   // The rebuild test measures displacements from the affine field that carries each system's
   // rigid wall (DriftFrame, kernels/integrate.hpp); false: from rest, max|x - x0| <= skin / 2.
   // Either way the list holds every touching pair and the trajectory is the same; the frame
@@ -150,7 +159,7 @@ class Engine {
 
   const ParticleState& state() const { return state_; }
   ParticleState& state() { return state_; }
-  // The neighbour list with every slot's spring current (pair-once writes them on demand).
+  // The neighbour list with every slot's spring current (pair-once, scatter and sliced write them on demand).
   const NeighborList& neighbors() const {
     sync_springs();
     return list_;
@@ -159,6 +168,11 @@ class Engine {
   ForceScheme force_scheme() const { return scheme_; }
   bool pair_once() const { return scheme_ == ForceScheme::pair_once; }
   bool sliced() const { return scheme_ == ForceScheme::sliced; }
+  bool scatter() const { return scheme_ == ForceScheme::scatter; }
+  // The schemes that keep a row per pair (PairBuffer): pair-once and scatter.
+  bool pair_rows() const { return pair_once() || scatter(); }
+  // Whether the rows are in index order (config().rows resolved).
+  bool rows_by_index() const { return rows_by_index_; }
   const IndexView& index_of_gid() const { return index_of_gid_; }
   index_t nsystems() const { return static_cast<index_t>(geom_host_.size()); }
   const SystemGeometry& geometry(index_t s) const { return geom_host_[s]; }
@@ -192,11 +206,12 @@ class Engine {
   CellBins bins_;
   NeighborList list_, old_list_;
   ForceScheme scheme_ = ForceScheme::gather;  // the force scheme in use (config_.force_scheme resolved)
-  PairBuffer pairs_;        // pair-once only
-  const PairBuffer* pair_buffer() const { return pair_once() ? &pairs_ : nullptr; }
+  bool rows_by_index_ = false;                 // config_.rows resolved
+  PairBuffer pairs_;        // pair-once and scatter only
+  const PairBuffer* pair_buffer() const { return pair_rows() ? &pairs_ : nullptr; }
   SlicedRows rows_;         // sliced only
   const SlicedRows* sliced_rows() const { return sliced() ? &rows_ : nullptr; }
-  // Pair-once advances the springs in pairs_ only, the sliced scheme the bed rows' in rows_;
+  // Pair-once and scatter advance the springs in pairs_ only, the sliced scheme the bed rows' in rows_;
   // list_.xi is current when this is true.
   // sync_springs() makes it so (every reader of list_.xi calls it first).
   mutable bool springs_in_slots_ = true;

@@ -29,6 +29,11 @@ struct NeighborList {
   SlotView row_shift;  // per particle: row of an owned slot minus the slot
   SlotView link;       // per slot [offset(i), owned(i)) of a pair j owns: the row of the pair
   slot_t slots = 0;
+  // The rows' order: ascending partner gid (false), or ascending partner index, the order of the
+  // last sort (true; the scatter scheme's, contact_forces.hpp). A sum in gid order does not
+  // depend on where particles sit in memory; a sum in index order depends on the sort, and so
+  // on when rebuilds happen (the skin), but not on the thread count or the batch.
+  bool by_index = false;
 };
 
 struct CellBins {
@@ -82,10 +87,13 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
 // with bins.order(p) == i. `old_gid` is the gid array in the old order.
 // A bed particle's candidates are searched once: its partners go in gid order into a scratch row
 // of bins.row_cap slots (grown, and the search redone, when a row is longer), then into the list.
+// `by_index`: the rows in ascending partner index instead (NeighborList::by_index).
 void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
-                         double skin, const NeighborList& old_list, const GidView& old_gid, NeighborList& list);
+                         double skin, const NeighborList& old_list, const GidView& old_gid, NeighborList& list,
+                         bool by_index = false);
 
-// Fills list.owned, list.row_shift and list.link (every list is symmetric: j lists i whenever i
+// Fills list.owned, list.row_shift and list.link (a particle owns the pairs whose partner comes
+// later in its row's order: a higher gid, or a higher index when list.by_index; every list is symmetric: j lists i whenever i
 // lists j, the cut-off being symmetric; a list that is not throws). The rows number
 // list.slots / 2 pairs.
 void build_pair_links(const ParticleState& state, NeighborList& list);

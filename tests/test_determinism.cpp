@@ -220,7 +220,7 @@ TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
   std::vector<SystemSpec> specs = {intruder_system(), lidded_pile_system(), gas_system()};
   const double dts[3] = {1e-5, 0.7e-5, 1.3e-5};
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
-  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced}) {
+  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced, ForceScheme::scatter}) {
     SCOPED_TRACE(force_scheme_name(scheme));
     EngineConfig cfg;
     cfg.dt = 1e-3;  // used by no system of the batch (each has its own)
@@ -303,37 +303,53 @@ TEST(Determinism, BatchEqualsSingleBitwise) {
 }
 
 
-// Reference: the gather scheme (each pair evaluated from both sides). The pair-once scheme
-// evaluates each pair once and gathers +F / -F in the same slot order, and the sliced scheme is
-// the gather kernel over the same slots laid out in slices, so every force, torque, spring and
-// hence the whole trajectory must be the same bit for bit (kernels/contact_forces.hpp).
-// Three systems of a batch (two materials, a frozen floor, a large intruder, a gas), one of them
-// with a tethered, stabilised particle and a rigid lid moving sideways, over 1500 steps with
-// rebuilds; compared with memcmp through the saved states (springs by gid pair included).
-class ForceSchemeEqualsGather : public ::testing::TestWithParam<ForceScheme> {};
+// Reference: the gather scheme (each pair evaluated from both sides) over rows in the same order.
+// The pair-once scheme evaluates each pair once and gathers +F / -F in the same slot order, the
+// sliced scheme is the gather kernel over the same slots laid out in slices, and the scatter
+// scheme adds each pair's force to both particles as it goes through them in the rows' order, in
+// any number of ranges at once; so every force, torque, spring and hence the whole trajectory
+// must be the same bit for bit (kernels/contact_forces.hpp), with the rows in gid order and in
+// index order alike. Three systems of a batch (two materials, a frozen floor, a large intruder,
+// a gas), one of them with a tethered, stabilised particle and a rigid lid moving sideways, over
+// 1500 steps with rebuilds; compared with memcmp through the saved states (springs by gid pair
+// included).
+struct SchemeCase {
+  ForceScheme scheme;
+  EngineConfig::Rows rows;
+  index_t chunks;  // scatter only (0: the thread count)
+  const char* name;
+};
+
+class ForceSchemeEqualsGather : public ::testing::TestWithParam<SchemeCase> {};
 
 TEST_P(ForceSchemeEqualsGather, Bitwise) {
+  const SchemeCase c = GetParam();
   std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), gas_system()};
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
   EngineConfig cfg;
   cfg.dt = 1e-5;
   cfg.skin = 2e-4;
+  cfg.rows = c.rows;
   cfg.force_scheme = ForceScheme::gather;
   Engine gather(cfg, mats, specs);
-  cfg.force_scheme = GetParam();
+  cfg.force_scheme = c.scheme;
+  cfg.scatter_chunks = c.chunks;
   Engine once(cfg, mats, specs);
-  ASSERT_FALSE(gather.pair_once() || gather.sliced());
-  ASSERT_EQ(once.pair_once(), GetParam() == ForceScheme::pair_once);
-  ASSERT_EQ(once.sliced(), GetParam() == ForceScheme::sliced);
-  // More than one slice of SlicedRows::kWidth particles, the last one partial.
+  ASSERT_EQ(gather.force_scheme(), ForceScheme::gather);
+  ASSERT_EQ(once.force_scheme(), c.scheme);
+  ASSERT_EQ(gather.rows_by_index(), c.rows == EngineConfig::Rows::by_index);
+  ASSERT_EQ(once.rows_by_index(), gather.rows_by_index());
+  // More than one slice of SlicedRows::kWidth particles, the last one partial; more particles
+  // than ranges of the scatter scheme (64 ranges of a few particles: most pairs cross two).
   ASSERT_GT(once.state().size(), 2 * SlicedRows::kWidth);
   ASSERT_NE(once.state().size() % SlicedRows::kWidth, 0);
+  ASSERT_GT(once.state().size(), c.chunks);
   for (int chunk = 0; chunk < 3; ++chunk) {
     gather.run(500);
     once.run(500);
-    // Pair-once advances the springs in its pair rows only, the sliced scheme in its slices;
-    // every reader of the per-slot springs must see them written back. Each chunk asks a
-    // different reader first.
+    // Pair-once and scatter advance the springs in their pair rows only, the sliced scheme in
+    // its slices; every reader of the per-slot springs must see them written back. Each chunk
+    // asks a different reader first.
     auto compare_diagnostics = [&] {
       // The elastic energy reads both sides' springs.
       const std::vector<Diagnostics> da = gather.diagnostics(), db = once.diagnostics();
@@ -359,11 +375,77 @@ TEST_P(ForceSchemeEqualsGather, Bitwise) {
   EXPECT_GT(gather.rebuild_count(), 2);
 }
 
+using Rows = EngineConfig::Rows;
 INSTANTIATE_TEST_SUITE_P(ForceSchemes, ForceSchemeEqualsGather,
-                         ::testing::Values(ForceScheme::pair_once, ForceScheme::sliced),
-                         [](const ::testing::TestParamInfo<ForceScheme>& p) {
-                           return std::string(p.param == ForceScheme::pair_once ? "PairOnce" : "Sliced");
-                         });
+                         ::testing::Values(SchemeCase{ForceScheme::pair_once, Rows::by_gid, 0, "PairOnce"},
+                                           SchemeCase{ForceScheme::sliced, Rows::by_gid, 0, "Sliced"},
+                                           SchemeCase{ForceScheme::scatter, Rows::by_gid, 0, "ScatterByGid"},
+                                           SchemeCase{ForceScheme::scatter, Rows::by_gid, 7, "ScatterByGid7Ranges"},
+                                           SchemeCase{ForceScheme::pair_once, Rows::by_index, 0, "PairOnceByIndex"},
+                                           SchemeCase{ForceScheme::scatter, Rows::by_index, 1, "ScatterByIndex1Range"},
+                                           SchemeCase{ForceScheme::scatter, Rows::by_index, 2, "ScatterByIndex2Ranges"},
+                                           SchemeCase{ForceScheme::scatter, Rows::by_index, 7, "ScatterByIndex7Ranges"},
+                                           SchemeCase{ForceScheme::scatter, Rows::by_index, 64, "ScatterByIndex64Ranges"}),
+                         [](const ::testing::TestParamInfo<SchemeCase>& p) { return std::string(p.param.name); });
+
+// Reference: the gather scheme over rows in gid order. Rows in index order hold the same pairs
+// in another order, so the forces and torques of a state are the same sums of the same terms
+// added in another order: equal to within a few roundings of the largest term (here 1e-12 of
+// the largest force or torque), not bit for bit, and the contact network lists the same pairs,
+// in ascending gid pairs, with the same normal forces to rounding (contact_network.hpp). The
+// three systems of the test above, after 300 steps, one step from the same state.
+TEST(ForceSchemes, RowsInIndexOrderGiveTheSameForcesToRounding) {
+  std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), gas_system()};
+  const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
+  EngineConfig cfg;
+  cfg.dt = 1e-5;
+  cfg.skin = 2e-4;
+  cfg.force_scheme = ForceScheme::gather;
+  Engine settled(cfg, mats, specs);
+  settled.run(300);
+  const EngineState st = settled.save();
+  cfg.rows = Rows::by_gid;
+  Engine by_gid(cfg, mats, specs);
+  cfg.rows = Rows::by_index;
+  cfg.force_scheme = ForceScheme::scatter;
+  Engine by_index(cfg, mats, specs);
+  ASSERT_FALSE(by_gid.rows_by_index());
+  ASSERT_TRUE(by_index.rows_by_index());
+  // The same state and springs; one step: the same drift, then each engine's forces.
+  by_gid.restore(st);
+  by_index.restore(st);
+  by_gid.step();
+  by_index.step();
+  const EngineState a = by_gid.save(), b = by_index.save();
+  ASSERT_EQ(a.f.size(), b.f.size());
+  double fmax = 0, tmax = 0;
+  for (std::size_t k = 0; k < a.f.size(); ++k) fmax = std::max(fmax, std::abs(a.f[k]));
+  for (std::size_t k = 0; k < a.t.size(); ++k) tmax = std::max(tmax, std::abs(a.t[k]));
+  ASSERT_GT(fmax, 0);
+  ASSERT_GT(tmax, 0);
+  int differ = 0;
+  for (std::size_t k = 0; k < a.f.size(); ++k) {
+    EXPECT_NEAR(a.f[k], b.f[k], 1e-12 * fmax) << "force component " << k;
+    differ += a.f[k] != b.f[k] ? 1 : 0;
+  }
+  for (std::size_t k = 0; k < a.t.size(); ++k) EXPECT_NEAR(a.t[k], b.t[k], 1e-12 * tmax) << "torque component " << k;
+  const ContactNetwork na = by_gid.contact_network(true), nb = by_index.contact_network(true);
+  ASSERT_EQ(na.npairs, nb.npairs);
+  ASSERT_GT(na.npairs, 30);
+  auto pa = Kokkos::create_mirror_view_and_copy(HostSpace(), na.pairs);
+  auto pb = Kokkos::create_mirror_view_and_copy(HostSpace(), nb.pairs);
+  auto fa = Kokkos::create_mirror_view_and_copy(HostSpace(), na.normal_force);
+  auto fb = Kokkos::create_mirror_view_and_copy(HostSpace(), nb.normal_force);
+  double nmax = 0;
+  for (index_t p = 0; p < na.npairs; ++p) nmax = std::max(nmax, std::abs(fa(p)));
+  for (index_t p = 0; p < na.npairs; ++p) {
+    ASSERT_EQ(pa(p, 0), pb(p, 0)) << "pair " << p;
+    ASSERT_EQ(pa(p, 1), pb(p, 1)) << "pair " << p;
+    EXPECT_NEAR(fa(p), fb(p), 1e-12 * nmax) << "pair " << p;
+  }
+  // Which components differ depends on the sort; print it rather than require it.
+  std::printf("force components that differ in their last bits: %d of %zu\n", differ, a.f.size());
+}
 
 // Reference: the documented meaning of `automatic` (docs/case-format.md, numerics.force_scheme):
 // pair-once on CPU builds, which is what the tests run on (OpenMP), gather on GPU builds (where

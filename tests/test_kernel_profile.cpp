@@ -89,7 +89,7 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
 // only when compute_forces did not kick): a step launches no separate kick kernel. Reference:
 // the launches counted, kick_drift and the force kernel once per step, the kick kernel never.
 TEST(KernelProfile, EveryForceSchemeKicksInItsForceKernels) {
-  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced}) {
+  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced, ForceScheme::scatter}) {
     const char* name = force_scheme_name(scheme);
     EngineConfig cfg;
     cfg.dt = 5e-6;
@@ -99,7 +99,9 @@ TEST(KernelProfile, EveryForceSchemeKicksInItsForceKernels) {
     KernelProfile profile;
     e.run(20);
     const auto& k = profile.kernels();
-    const char* force = scheme != ForceScheme::pair_once ? "segforce::compute_forces" : "segforce::compute_forces::gather";
+    const char* force = scheme == ForceScheme::pair_once ? "segforce::compute_forces::gather"
+                        : scheme == ForceScheme::scatter ? "segforce::compute_forces::scatter"
+                                                         : "segforce::compute_forces";
     ASSERT_TRUE(k.count(force)) << force;
     EXPECT_EQ(k.at(force).count, 20) << force;
     ASSERT_TRUE(k.count("segforce::kick_drift"));

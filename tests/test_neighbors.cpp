@@ -365,11 +365,15 @@ TEST(NeighborHistory, SpringsSurviveForcedRebuildsBitwise) {
                         {"sliding_pile", sliding_pile(d, 6, 3, 3), 400, ForceScheme::automatic},
                         {"large_on_pile gather", large_on_pile(d), 600, ForceScheme::gather},
                         {"large_on_pile pair-once", large_on_pile(d), 600, ForceScheme::pair_once},
-                        {"large_on_pile sliced", large_on_pile(d), 600, ForceScheme::sliced}};
+                        {"large_on_pile sliced", large_on_pile(d), 600, ForceScheme::sliced},
+                        // scatter's own rows are in index order, which a rebuild changes; in gid
+                        // order (EngineConfig::rows) its springs in the pair rows must carry over
+                        {"large_on_pile scatter by gid", large_on_pile(d), 600, ForceScheme::scatter}};
   for (const Case& c : cases) {
     EngineConfig cfg;
     cfg.dt = 1e-5;
     cfg.force_scheme = c.scheme;
+    cfg.rows = EngineConfig::Rows::by_gid;
     const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
     Engine a(cfg, mats, {c.spec}), b(cfg, mats, {c.spec});
     int max_springs = 0;
@@ -480,7 +484,7 @@ TEST(NeighborHistory, RebuildsOfAnUnchangedEngineAllocateNothing) {
   EngineConfig cfg;
   cfg.dt = 1e-5;
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
-  for (ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced}) {
+  for (ForceScheme scheme : {ForceScheme::gather, ForceScheme::pair_once, ForceScheme::sliced, ForceScheme::scatter}) {
     cfg.force_scheme = scheme;
     Engine e(cfg, mats, {sliding_pile(d, 6, 3, 3)});
     e.step();

@@ -79,10 +79,12 @@ void continue_bitwise(ForceScheme scheme) {
   EXPECT_TRUE(test::same_bits(c.save(), uninterrupted));
 }
 
-// Every force scheme: each keeps the springs somewhere else while it steps (pair-once in its pair
-// rows, sliced in its slices), and a checkpoint and a restore go through the list's copies.
+// Every force scheme: each keeps the springs somewhere else while it steps (pair-once and scatter
+// in their pair rows, sliced in its slices), and a checkpoint and a restore go through the list's
+// copies. Scatter sums in the rows' index order, which the sort of the restored rebuild must
+// reproduce, and its saved springs come out of rows in index order.
 TEST(Restart, EngineContinuesBitwiseWithContactHistory) {
-  for (const ForceScheme scheme : {ForceScheme::pair_once, ForceScheme::gather, ForceScheme::sliced}) {
+  for (const ForceScheme scheme : {ForceScheme::pair_once, ForceScheme::gather, ForceScheme::sliced, ForceScheme::scatter}) {
     SCOPED_TRACE(force_scheme_name(scheme));
     continue_bitwise(scheme);
     if (HasFatalFailure()) return;

@@ -21,8 +21,9 @@ ForceScheme force_scheme_of(const std::string& name) {
   if (name == "gather") return ForceScheme::gather;
   if (name == "pair-once") return ForceScheme::pair_once;
   if (name == "sliced") return ForceScheme::sliced;
+  if (name == "scatter") return ForceScheme::scatter;
   if (name == "automatic") return ForceScheme::automatic;
-  throw std::invalid_argument("numerics.force_scheme: \"" + name + "\" is not one of automatic, gather, pair-once, sliced");
+  throw std::invalid_argument("numerics.force_scheme: \"" + name + "\" is not one of automatic, gather, pair-once, sliced, scatter");
 }
 
 EngineConfig engine_config(const ShearCase& c) {
@@ -71,7 +72,7 @@ ShearCase read_shear_case(CaseReader& r) {
   c.dt_fraction = r.number("numerics", "dt_fraction", 0.2, "T_R", Range::open_closed(0, 0.3));
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
   c.force_scheme =
-      force_scheme_of(r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once", "sliced"}));
+      force_scheme_of(r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once", "sliced", "scatter"}));
   c.sheared_frame = r.boolean("numerics", "sheared_frame", true);
   c.slab_d = r.number("numerics", "slab", 1.0, "d", Range::closed(0.05, 100));
   c.bulk_margin_d = r.number("numerics", "bulk_margin", 3.0, "d", Range::nonnegative());
