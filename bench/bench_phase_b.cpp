@@ -97,6 +97,10 @@ int main(int argc, char** argv) {
   app.add_option("--settle", settle, "phase A loading, s (a tall cell needs ~1 s for its lid to land)");
   app.add_option("--shear", shear, "phase A shear, s");
   app.add_option("--threads", threads, "Kokkos host threads (default: OMP_NUM_THREADS)");
+  std::string scheme = "automatic";
+  app.add_option("--scheme", scheme, "numerics.force_scheme")
+      ->check(CLI::IsMember({"automatic", "gather", "pair-once", "sliced", "scatter"}))
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   if (small) {
     members = {1, 4};
@@ -109,7 +113,7 @@ int main(int argc, char** argv) {
   std::ostringstream text;
   text << "[run]\nsettle_time = " << settle << "\nshear_time = " << shear << "\nprogress = false\n"
        << "[bed]\nlength = " << cell[0] << "\nwidth = " << cell[1] << "\nheight = " << cell[2] << "\nseed = 1\n"
-       << "[numerics]\nskin = " << skin << "\n"
+       << "[numerics]\nskin = " << skin << "\nforce_scheme = \"" << scheme << "\"\n"
        << "[intruder]\nsize_ratio = " << size_ratio << "\nsettle_in_time = 0\nmeasure_time = " << measure
        << "\nmin_time = 0\ntarget_rel_error = 0\n";
   CaseReader reader = CaseReader::from_string(text.str(), "bench_phase_b");
@@ -121,9 +125,9 @@ int main(int argc, char** argv) {
     return 1;
   }
   std::printf("segforce_bench_phase_b: %s, concurrency %d, dt %.3g s, %.3g s measured, cell %g x %g x %g d, "
-              "skin %g d, R %g, %zu spheres per member\n",
+              "skin %g d, R %g, %zu spheres per member, force scheme %s\n",
               Kokkos::DefaultExecutionSpace::name(), Kokkos::DefaultExecutionSpace().concurrency(), c.shear.dt,
-              measure, cell[0], cell[1], cell[2], skin, size_ratio, bed[0].state.size() + 1);
+              measure, cell[0], cell[1], cell[2], skin, size_ratio, bed[0].state.size() + 1, scheme.c_str());
   std::printf("%4s %9s %6s %10s %14s %11s %11s %11s %17s %9s\n", "S", "particles", "steps", "wall_s", "part-steps/s",
               "launch/step", "alloc/step", "copy/step", "worst step l/a/c", "rebuilds");
   double rate0 = 0;

@@ -279,30 +279,28 @@ void pair_once_pairs(const PairOncePairs<Sync, Advance>& kernel, index_t n) {
   Kokkos::parallel_for("segforce::compute_forces::pairs", Kokkos::RangePolicy<ExecSpace>(0, n), kernel);
 }
 
-// The scatter scheme (PairBuffer::chunks > 0). The particles are taken in the rows' order
-// (NeighborList::by_index: by index, the order of the last sort, or by gid), the order's
-// positions 0 .. n-1 cut into `chunks` ranges [lo(c), lo(c + 1)); a thread takes a range and goes
-// through its particles in order. Each pair is evaluated once, from its owner's side (the earlier
-// one), and its force is added to both particles at once, so that particle i receives its pairs
-// in its row's order: from the owners before it, in their order, then from its own part of the
-// row. That is the gather scheme's order over the same rows, so the sums are bitwise the gather
-// scheme's, whatever the number of chunks.
+// The scatter scheme (PairBuffer::chunks > 0). The particles are taken in the rows' order, by
+// order key (ParticleState::okey), the keys 0 .. n-1 cut into `chunks` ranges [lo(c), lo(c + 1));
+// a thread takes a range and goes through its particles in key order. Each pair is evaluated
+// once, from its owner's side (the lower key), and its force is added to both particles at once,
+// so that particle i receives its pairs in its row's order: from the owners before it, in their
+// order, then from its own part of the row. That is the gather scheme's order over the same rows,
+// so the sums are bitwise the gather scheme's, whatever the number of chunks.
 // A pair whose partner lies in a later range than its owner's would be added by two threads;
 // those (ScatterHalo) are evaluated first, into their rows, by the partner's range, which adds
-// them to the partner before anything else (they come from the earliest owners). The owner's
-// range then adds the row's result when its turn comes (ScatterOwn). Between the two launches
-// every such row is written, and no thread writes another range's particles.
+// them to the partner before anything else (they come from the lowest keys). The owner's range
+// then adds the row's result when its turn comes (ScatterOwn). Between the two launches every
+// such row is written, and no thread writes another range's particles.
 KOKKOS_INLINE_FUNCTION gid_t chunk_lo(index_t c, index_t chunks, index_t n) {
   return static_cast<gid_t>(static_cast<long long>(c) * n / chunks);
 }
 
-// A particle's position in the rows' order, and the particle at a position.
+// A particle's place in the rows' order (its order key), and the particle at a place.
 struct ScatterOrder {
-  bool by_index;
-  GidView gid;
-  IndexView by_gid;
-  KOKKOS_FORCEINLINE_FUNCTION gid_t key(index_t i) const { return by_index ? gid_t(i) : gid(i); }
-  KOKKOS_FORCEINLINE_FUNCTION index_t at(gid_t g) const { return by_index ? index_t(g) : by_gid(g); }
+  GidView okey;
+  IndexView by_key;
+  KOKKOS_FORCEINLINE_FUNCTION gid_t key(index_t i) const { return okey(i); }
+  KOKKOS_FORCEINLINE_FUNCTION index_t at(gid_t g) const { return by_key(g); }
 };
 
 template <bool Sync, bool Advance>
@@ -392,7 +390,7 @@ void scatter_forces(const RowPair<Sync, Advance>& pair, const ParticleState& sta
                     const PairBuffer& pairs, const ControlView& control, bool kick) {
   const index_t n = state.size();
   const index_t chunks = pairs.chunks < n ? pairs.chunks : (n > 0 ? n : 1);
-  const ScatterOrder ord{list.by_index, state.gid, pairs.by_gid};
+  const ScatterOrder ord{state.okey, pairs.by_key};
   Kokkos::parallel_for("segforce::compute_forces::halo", Kokkos::RangePolicy<ExecSpace>(0, chunks),
                        ScatterHalo<Sync, Advance>{pair, list.offset, list.owned, list.link, list.idx, ord,
                                                   pairs.shared, state.f, state.t, chunks, n});
@@ -568,7 +566,7 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
     dispatch(std::false_type(), std::false_type());
   if (pairs->chunks > 0) return fuse_kick;
 
-  // Pair-once: 1. (above) each pair from its owner (the lower gid: a suffix of its slots), into
+  // Pair-once: 1. (above) each pair from its owner (the lower key: a suffix of its slots), into
   // the pair's row, where its spring is advanced; 2. every particle gathers.
   auto link = list.link;
   auto owned = list.owned;
@@ -584,7 +582,7 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
       "segforce::compute_forces::gather", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
         Vec3 force, torque;
         const slot_t split = owned(i);
-        for (slot_t k = offset(i); k < split; ++k) {  // partners of lower gid: their pairs
+        for (slot_t k = offset(i); k < split; ++k) {  // partners of lower key: their pairs
           const slot_t m = link(k);
           force -= row3(rec, m, PairBuffer::kForce);
           torque += row3(rec, m, PairBuffer::kTorqueJ);

@@ -1,14 +1,14 @@
 #pragma once
-// Force evaluation: every particle gathers its own contact force and torque over its gid-ordered
+// Force evaluation: every particle gathers its own contact force and torque over its key-ordered
 // neighbour slots (no atomics, so sums are bitwise reproducible), then adds the body forces its
 // system's controls ask for: gravity, the stabilising force and the vertical tether.
 //
-// Three schemes, one result. `gather` evaluates each pair from both sides (the contact law is
+// Four schemes, one result. `gather` evaluates each pair from both sides (the contact law is
 // written so that the two evaluations are exact negatives); `sliced` is the gather kernel over a
 // copy of the rows laid out for a GPU warp (SlicedRows below). `pair-once` evaluates each pair
-// once, from the side of the lower gid, into one row per pair, then every particle gathers
+// once, from the side of the lower order key, into one row per pair, then every particle gathers
 // +F from the pairs it owns and -F from the pairs of the others, in the same slot order:
-// the same sums of the same numbers, so both schemes give bitwise the same forces and springs
+// the same sums of the same numbers, so the schemes give bitwise the same forces and springs
 // (tests/test_determinism.cpp, ForceSchemes/ForceSchemeEqualsGather.Bitwise), and pair-once does
 // half the contact-law work for 56 bytes more per neighbour slot (96 bytes of rows per pair and
 // a link per slot); it reads and writes each pair's spring once per step, in the pair's row.
@@ -28,7 +28,7 @@ namespace segforce {
 // `sliced` is the gather scheme over a copy of the bed rows laid out in slices (SlicedRows):
 // the same slots in the same order, so the same forces and springs bit for bit.
 // `scatter` is pair-once's rows and springs with another force pass: each pair's force added to
-// both of its particles in gid order (PairBuffer::chunks), the same sums in the same order.
+// both of its particles in order-key order (PairBuffer::chunks), the same sums in the same order.
 enum class ForceScheme { automatic, gather, pair_once, sliced, scatter };
 
 // The scheme's name as a case file spells it (numerics.force_scheme).
@@ -42,17 +42,21 @@ inline const char* force_scheme_name(ForceScheme s) {
   }
 }
 
-// What `automatic` means with this build's execution space: pair_once on host backends, gather
-// on device backends. Not sliced: on an H200 its bed kernel ran 6 % faster than gather's on a
-// 1e6 packing at rest, but the campaign's sheared batch, which rebuilds every 25 steps and copies
-// the rows at each rebuild, ran 6 % slower (bench/RESULTS.md, 2026-12-23).
+// What `automatic` means with this build's execution space: scatter on host backends, gather on
+// device backends. On the 2-core development VM, the 1e5 packing at rest ran 1.26 / 1.18 times
+// as fast with scatter (over rows in index order) as with pair-once on 1 / 2 threads, and the
+// sheared phase-B bench 1.04 times (bench/RESULTS.md, 2026-12-23, session 17). Scatter is a
+// host scheme: its ranges are one per thread. Not sliced on GPUs: on an H200 its bed kernel ran
+// 6 % faster than gather's on a 1e6 packing at rest, but the campaign's sheared batch, which
+// rebuilds every 25 steps and copies the rows at each rebuild, ran 6 % slower (bench/RESULTS.md,
+// 2026-12-23).
 inline ForceScheme default_force_scheme() {
-  return Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible ? ForceScheme::pair_once
+  return Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible ? ForceScheme::scatter
                                                                              : ForceScheme::gather;
 }
 
 // Per-pair results of the pair-once scheme, one row per pair, dense in the owners' order
-// (NeighborList::row_shift), written by the owner (the lower gid). Two rows per pair, laid out
+// (NeighborList::row_shift), written by the owner (the lower order key). Two rows per pair, laid out
 // row by row on every backend: `shared` (6 doubles: the force on the owner, N, and the torque on
 // the partner, N m), all that the partner's gather reads through NeighborList::link; `own`
 // (6 doubles: the torque on the owner, N m, and the pair's tangential spring, m, the owner's
@@ -71,13 +75,13 @@ struct PairBuffer {
   SharedView shared;
   OwnView own;
   // The scatter scheme: with chunks > 0, compute_forces does not gather but goes through the
-  // particles in the rows' order (NeighborList::by_index), `chunks` ranges of it at once, adding
+  // particles in the rows' order (ParticleState::okey), `chunks` ranges of it at once, adding
   // each pair's force to both of its particles as it is evaluated (contact_forces.cpp,
   // ScatterHalo and ScatterOwn). Only the rows of pairs across two ranges then hold forces;
-  // every row holds its spring. by_gid: the index of each gid in the state (the engine's map,
-  // current after every sort), for rows in gid order.
+  // every row holds its spring. by_key: the index of each order key in the state (the engine's
+  // map, current after every sort).
   index_t chunks = 0;
-  IndexView by_gid;
+  IndexView by_key;
   // Sizes the buffer for `pairs` pairs (keeps it when large enough; the contents are undefined
   // after a reallocation: springs_to_rows fills the springs).
   void reserve(slot_t pairs);

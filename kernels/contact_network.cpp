@@ -89,8 +89,8 @@ ContactNetwork contact_network(const ParticleState& state, const NeighborList& l
           fn(p) = pf.normal;
           ++p;
         });
-        // Rows in index order (NeighborList::by_index) give the partners out of gid order:
-        // an insertion sort of the few, a no-op for rows in gid order.
+        // Rows in order-key order (ParticleState::okey) give the partners out of gid order:
+        // an insertion sort of the few.
         for (index_t a = first(g) + 1; a < p; ++a) {
           const gid_t key = pairs(a, 1);
           const double f = fn(a);

@@ -1,6 +1,7 @@
 #include "kernels/engine.hpp"
 
 #include <algorithm>
+#include <array>
 #include <functional>
 #include <cmath>
 #include <limits>
@@ -52,8 +53,6 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   force_params_.materials = materials;
   force_params_.synchronised = config_.synchronised;
   scheme_ = config_.force_scheme == ForceScheme::automatic ? default_force_scheme() : config_.force_scheme;
-  rows_by_index_ = config_.rows == EngineConfig::Rows::automatic ? scheme_ == ForceScheme::scatter
-                                                                 : config_.rows == EngineConfig::Rows::by_index;
 
   const index_t S = static_cast<index_t>(systems.size());
   index_t n = 0;
@@ -168,6 +167,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   bins_.large_idx = IndexView("segforce::CellBins::large_idx", 0);
   bins_.x_build = Vec3View("segforce::CellBins::x_build", n);
   index_of_gid_ = IndexView("segforce::Engine::index_of_gid", n);
+  if (scatter()) index_of_key_ = IndexView("segforce::Engine::index_of_key", n);
 
   {
     auto x = Kokkos::create_mirror_view(state_.x);
@@ -215,6 +215,28 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
     Kokkos::deep_copy(state_.flags, flags);
     Kokkos::deep_copy(state_.system, system);
     Kokkos::deep_copy(state_.gid, gid);
+    // The order keys (ParticleState::okey): each system's particles by the cells they start in,
+    // then gid, on the grid the neighbour search would use with the default skin (0.2 of the
+    // median radius, whatever the skin is): with that skin the keys start in the state's own
+    // order after the first sort (the scatter scheme goes through memory in order), and no
+    // other skin and no other system of the batch changes them.
+    auto okey = Kokkos::create_mirror_view(state_.okey);
+    std::vector<std::pair<long long, gid_t>> keys;  // (cell, gid)
+    for (index_t s = 0; s < S; ++s) {
+      SystemGeometry g = geom_host_[s];
+      g.cell_size = 2.0 * r_bin[s] + 0.2 * medians[s];
+      for (int a = 0; a < 3; ++a) g.ncell[a] = std::max(1, static_cast<int>(g.len[a] / g.cell_size));
+      g.cell_begin = 0;
+      keys.clear();
+      for (index_t k = g.begin; k < g.end; ++k) {
+        int c[3];
+        cell_coords(g, Vec3(x(k, 0), x(k, 1), x(k, 2)), c);
+        keys.emplace_back(cell_index(g, c[0], c[1], c[2]), static_cast<gid_t>(k));
+      }
+      std::sort(keys.begin(), keys.end());
+      for (std::size_t r = 0; r < keys.size(); ++r) okey(keys[r].second) = g.begin + static_cast<gid_t>(r);
+    }
+    Kokkos::deep_copy(state_.okey, okey);
   }
   all_plan_ = ReductionPlan::make(all_ranges);
   rigid_plan_ = ReductionPlan::make(rigid_ranges);
@@ -245,7 +267,7 @@ void Engine::rebuild() {
   sync_springs();  // the carry-over reads the old list's slots
   sort_by_cell(state_, scratch_, bins_, geom_, nsystems());
   std::swap(list_, old_list_);
-  build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.gid, list_, rows_by_index_);
+  build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.okey, list_);
   if (pair_rows()) {
     build_pair_links(state_, list_);
     pairs_.reserve((static_cast<slot_t>(list_.idx.extent(0)) + 1) / 2);  // a row per pair
@@ -254,7 +276,8 @@ void Engine::rebuild() {
   if (sliced()) rows_.build(state_, geom_, list_);
   map_gids(state_.gid, index_of_gid_, state_.size());
   if (scatter()) {
-    pairs_.by_gid = index_of_gid_;
+    map_gids(state_.okey, index_of_key_, state_.size());
+    pairs_.by_key = index_of_key_;
     pairs_.chunks = config_.scatter_chunks > 0 ? config_.scatter_chunks : ExecSpace().concurrency();
   }
   reset_frames();
@@ -506,6 +529,10 @@ EngineState systems_of(const EngineState& st, const std::vector<index_t>& keep) 
     out.flags.push_back(st.flags[g]);
     out.system.push_back(s);
   }
+  // The order keys are gids of the same system: renumbered as the gids are.
+  if (st.okey.size() == n)
+    for (std::size_t g = 0; g < n; ++g)
+      if (new_gid[g] >= 0) out.okey.push_back(new_gid[static_cast<std::size_t>(st.okey[g])]);
   // Pairs never cross systems; ascending (i, j) stays ascending under a monotone renumbering.
   for (std::size_t p = 0; p < st.spring_pairs.size() / 2; ++p) {
     const gid_t i = new_gid[static_cast<std::size_t>(st.spring_pairs[2 * p])];
@@ -538,7 +565,7 @@ void Engine::saved_springs(std::vector<gid_t>& pairs, std::vector<double>& sprin
     row.clear();
     for (slot_t k = offset(i); k < offset(i + 1); ++k)
       if (!is_positive_zero(load(xi, k))) row.emplace_back(gid(idx(k)), k);
-    if (list_.by_index) std::sort(row.begin(), row.end());
+    std::sort(row.begin(), row.end());  // the rows are in order-key order
     for (const auto& [partner, k] : row) {
       pairs.push_back(g);
       pairs.push_back(partner);
@@ -565,6 +592,7 @@ EngineState Engine::save() const {
   gather1(to_host(state_.mobility), map, st.mobility);
   gather1(to_host(state_.flags), map, st.flags);
   gather1(to_host(state_.system), map, st.system);
+  gather1(to_host(state_.okey), map, st.okey);
   saved_springs(st.spring_pairs, st.springs);
   st.controls = controls_host_;
   {
@@ -613,6 +641,22 @@ void Engine::restore(const EngineState& st) {
         (p > 0 && (i < st.spring_pairs[2 * p - 2] || (i == st.spring_pairs[2 * p - 2] && j <= st.spring_pairs[2 * p - 1]))))
       refuse("spring pairs are not ascending gid pairs of this engine's particles");
   }
+  // The order keys: a permutation of each system's gids (none saved: gid order, as before them).
+  std::vector<gid_t> okey(st.okey);
+  if (okey.empty()) {
+    okey.resize(un);
+    for (std::size_t g = 0; g < un; ++g) okey[g] = static_cast<gid_t>(g);
+  }
+  if (okey.size() != un) refuse("the order keys do not hold one value per particle");
+  {
+    std::vector<char> seen(un, 0);
+    for (index_t g = 0; g < n; ++g) {
+      const SystemGeometry& sg = geom_host_[st.system[g]];
+      const gid_t k = okey[g];
+      if (k < sg.begin || k >= sg.end || seen[k]) refuse("the order keys are not a permutation of each system's gids");
+      seen[k] = 1;
+    }
+  }
   const EngineState before = save();
   // 1. Every array in gid order (index = gid), positions at the last rebuild for now.
   upload3(state_.x, st.x_build);
@@ -632,7 +676,9 @@ void Engine::restore(const EngineState& st) {
     for (std::size_t g = 0; g < un; ++g) identity[g] = static_cast<gid_t>(g);
     upload1(state_.gid, identity);
   }
-  // 2. The saved springs as a neighbour list in this order (partner index = partner gid).
+  upload1(state_.okey, okey);
+  // 2. The saved springs as a neighbour list in this order (partner index = partner gid), each
+  // row in the partners' order-key order, as the rebuild's carry-over walks it.
   NeighborList saved;
   saved.offset = SlotView("segforce::NeighborList::offset", n + 1);
   saved.idx = IndexView("segforce::NeighborList::idx", pairs);
@@ -641,15 +687,24 @@ void Engine::restore(const EngineState& st) {
   {
     auto off = Kokkos::create_mirror_view(saved.offset);
     auto idx = Kokkos::create_mirror_view(saved.idx);
+    auto xi = Kokkos::create_mirror_view(saved.xi);
     for (index_t g = 0; g <= n; ++g) off(g) = 0;
-    for (std::size_t p = 0; p < pairs; ++p) {
-      ++off(st.spring_pairs[2 * p] + 1);
-      idx(p) = static_cast<index_t>(st.spring_pairs[2 * p + 1]);
-    }
+    for (std::size_t p = 0; p < pairs; ++p) ++off(st.spring_pairs[2 * p] + 1);
     for (index_t g = 0; g < n; ++g) off(g + 1) += off(g);
+    std::vector<std::size_t> order(pairs);
+    for (std::size_t p = 0; p < pairs; ++p) order[p] = p;
+    for (index_t g = 0; g < n; ++g)  // the pairs of a row are contiguous (ascending gid pairs)
+      std::sort(order.begin() + off(g), order.begin() + off(g + 1), [&](std::size_t a, std::size_t b) {
+        return okey[st.spring_pairs[2 * a + 1]] < okey[st.spring_pairs[2 * b + 1]];
+      });
+    for (std::size_t q = 0; q < pairs; ++q) {
+      const std::size_t p = order[q];
+      idx(q) = static_cast<index_t>(st.spring_pairs[2 * p + 1]);
+      for (int a = 0; a < 3; ++a) xi(q, a) = st.springs[3 * p + a];
+    }
     Kokkos::deep_copy(saved.offset, off);
     Kokkos::deep_copy(saved.idx, idx);
-    upload3(saved.xi, st.springs);
+    Kokkos::deep_copy(saved.xi, xi);
   }
   // 3. The rebuild of the interrupted run, redone: the sort by the cells of the rebuild positions
   // and the list built from them are those of that rebuild; the springs carry over from `saved`.
@@ -690,7 +745,8 @@ std::size_t Engine::device_bytes() const {
   auto bytes = [](const auto& view) { return view.span() * sizeof(typename std::decay_t<decltype(view)>::value_type); };
   auto state_bytes = [&](const ParticleState& p) {
     return bytes(p.x) + bytes(p.v) + bytes(p.w) + bytes(p.f) + bytes(p.t) + bytes(p.radius) + bytes(p.mass) +
-           bytes(p.inertia) + bytes(p.material) + bytes(p.mobility) + bytes(p.flags) + bytes(p.system) + bytes(p.gid);
+           bytes(p.inertia) + bytes(p.material) + bytes(p.mobility) + bytes(p.flags) + bytes(p.system) + bytes(p.gid) +
+           bytes(p.okey);
   };
   auto list_bytes = [&](const NeighborList& l) {
     return bytes(l.offset) + bytes(l.idx) + bytes(l.xi) + bytes(l.link) + bytes(l.owned) + bytes(l.row_shift);
@@ -698,7 +754,7 @@ std::size_t Engine::device_bytes() const {
   return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() + rows_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
          bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) + bytes(bins_.rows) +
-         bytes(index_of_gid_) + bytes(frames_) + bytes(v_next_) + bytes(w_next_) + bytes(drift_scratch_);
+         bytes(index_of_gid_) + bytes(index_of_key_) + bytes(frames_) + bytes(v_next_) + bytes(w_next_) + bytes(drift_scratch_);
 }
 
 }  // namespace segforce

@@ -27,12 +27,6 @@ struct EngineConfig {
   // The scatter scheme's ranges of gids done at once (PairBuffer::chunks); 0: the execution
   // space's concurrency (its thread count on the host). The trajectory does not depend on it.
   index_t scatter_chunks = 0;
-  // The neighbour rows' order (NeighborList::by_index), and so each force sum's: automatic is by
-  // index for the scatter scheme, whose pass then goes through memory in order, and by gid for
-  // the others. By gid, the trajectory does not depend on when rebuilds happen (the skin); by
-  // index it does, and it still does not depend on the thread count or the batch.
-  enum class Rows { automatic, by_gid, by_index };
-  Rows rows = Rows::automatic;
   // The rebuild test measures displacements from the affine field that carries each system's
   // rigid wall (DriftFrame, kernels/integrate.hpp); false: from rest, max|x - x0| <= skin / 2.
   // Either way the list holds every touching pair and the trajectory is the same; the frame
@@ -75,6 +69,9 @@ struct EngineState {
   // out holds +0.0, which is what the rebuild gives a slot without history.
   std::vector<gid_t> spring_pairs;  // 2 per pair
   std::vector<double> springs;      // 3 per pair
+  // Each particle's order key (ParticleState::okey); empty (a checkpoint of an older version,
+  // whose rows were in gid order) reads as okey = gid, which continues such a run bitwise.
+  std::vector<gid_t> okey;
   std::vector<SystemControl> controls;  // per system
   // Per system, the rigid wall's displacement since the last rebuild (DriftFrame::shift, 3 per
   // system, m); empty (a checkpoint of an older version) reads as zeros, which is safe too (any
@@ -171,8 +168,8 @@ class Engine {
   bool scatter() const { return scheme_ == ForceScheme::scatter; }
   // The schemes that keep a row per pair (PairBuffer): pair-once and scatter.
   bool pair_rows() const { return pair_once() || scatter(); }
-  // Whether the rows are in index order (config().rows resolved).
-  bool rows_by_index() const { return rows_by_index_; }
+  // The index of each order key (ParticleState::okey), current after every rebuild.
+  const IndexView& index_of_key() const { return index_of_key_; }
   const IndexView& index_of_gid() const { return index_of_gid_; }
   index_t nsystems() const { return static_cast<index_t>(geom_host_.size()); }
   const SystemGeometry& geometry(index_t s) const { return geom_host_[s]; }
@@ -206,7 +203,6 @@ class Engine {
   CellBins bins_;
   NeighborList list_, old_list_;
   ForceScheme scheme_ = ForceScheme::gather;  // the force scheme in use (config_.force_scheme resolved)
-  bool rows_by_index_ = false;                 // config_.rows resolved
   PairBuffer pairs_;        // pair-once and scatter only
   const PairBuffer* pair_buffer() const { return pair_rows() ? &pairs_ : nullptr; }
   SlicedRows rows_;         // sliced only
@@ -216,7 +212,7 @@ class Engine {
   // sync_springs() makes it so (every reader of list_.xi calls it first).
   mutable bool springs_in_slots_ = true;
   void sync_springs() const;
-  IndexView index_of_gid_;
+  IndexView index_of_gid_, index_of_key_;
   ReductionPlan all_plan_, rigid_plan_, frozen_plan_, tether_plan_;
   DriftFrameView frames_;  // per system; shift[frame_read_] is the wall's displacement so far
   int frame_read_ = 0;

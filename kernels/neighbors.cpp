@@ -116,6 +116,7 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
   permute_into(scratch.flags, state.flags, order);
   permute_into(scratch.system, state.system, order);
   permute_into(scratch.gid, state.gid, order);
+  permute_into(scratch.okey, state.okey, order);
   std::swap(state, scratch);
   // cell_of was written in the old order; rewrite it in the new one.
   auto x2 = state.x;
@@ -281,25 +282,23 @@ using ScratchCounter = Kokkos::View<slot_t*, ExecSpace::scratch_memory_space, Ko
 }  // namespace
 
 void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
-                         double skin, const NeighborList& old_list, const GidView& old_gid, NeighborList& list,
-                         bool by_index) {
+                         double skin, const NeighborList& old_list, const GidView& old_okey, NeighborList& list) {
   const index_t n = state.size();
-  list.by_index = by_index;
   CandidateScan scan{state.x, state.radius, state.system, geom, bins.cell_start, bins.large_prefix, bins.large_idx, skin};
   auto x = state.x;
   auto radius = state.radius;
   auto sys = state.system;
-  auto gid = state.gid;
+  auto okey = state.okey;  // the rows' order (ParticleState::okey)
   auto large_idx = bins.large_idx;
   const index_t nlarge = bins.nlarge;
   // A large particle (an intruder: a few hundred partners among thousands of candidates) would
   // hold up a one-thread-per-particle launch for milliseconds on a GPU, whatever the batch's
   // size; its row is built by a team of threads instead: candidates spread over the team, the
-  // row sorted by rank (gids are distinct) and the springs carried by binary search.
+  // row sorted by rank (order keys are distinct) and the springs carried by binary search.
   TeamPolicy large_policy = team_policy(nlarge > 0 ? nlarge : 1);
   if (static_cast<index_t>(list.offset.extent(0)) != n + 1) list.offset = SlotView("segforce::NeighborList::offset", n + 1);
   auto offset = list.offset;
-  // 1. Each bed particle's partners, searched once, in gid order into its scratch row (insertion:
+  // 1. Each bed particle's partners, searched once, in order-key order into its scratch row (insertion:
   // a row holds a dozen or two), their count into offset(i + 1). A row longer than the capacity
   // records its length in `longest`; the capacity then grows to it and the search runs again.
   if (!bins.longest.is_allocated()) bins.longest = Kokkos::View<slot_t, MemSpace>("segforce::CellBins::longest");
@@ -321,10 +320,10 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
           scan(i, [&](index_t j) {
             const double cut = ri + radius(j) + skin;
             if (!(norm2(image(xi - load(x, j))) < cut * cut)) return;
-            if (len < cap) {  // insertion into the ordered row (by gid, or by index)
-              const gid_t key = by_index ? gid_t(j) : gid(j);
+            if (len < cap) {  // insertion into the ordered row
+              const gid_t key = okey(j);
               slot_t m = len - 1;
-              while (m >= 0 && (by_index ? gid_t(rows(i, m)) : gid(rows(i, m))) > key) {
+              while (m >= 0 && okey(rows(i, m)) > key) {
                 rows(i, m + 1) = rows(i, m);
                 --m;
               }
@@ -373,21 +372,7 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
   auto old_offset = old_list.offset;
   auto old_idx = old_list.idx;
   auto old_hist = old_list.xi;
-  const bool have_old = old_list.offset.extent(0) == static_cast<std::size_t>(n + 1) && old_gid.extent(0) == static_cast<std::size_t>(n);
-  // Where partner j's pair sits in the old row [k0, k1) of the same particle, or -1: a binary
-  // search by the old row's own order (partner gid, or the partner's old index order(j)).
-  const bool old_by_index = old_list.by_index;
-  const auto find_old = KOKKOS_LAMBDA(slot_t k0, slot_t k1, index_t j)->slot_t {
-    const gid_t want = old_by_index ? gid_t(order(j)) : gid(j);
-    slot_t lo = k0, hi = k1;
-    while (lo < hi) {
-      const slot_t mid = lo + (hi - lo) / 2;
-      if ((old_by_index ? gid_t(old_idx(mid)) : old_gid(old_idx(mid))) < want) lo = mid + 1;
-      else hi = mid;
-    }
-    return lo < k1 && (old_by_index ? gid_t(old_idx(lo)) : old_gid(old_idx(lo))) == want ? lo : -1;
-  };
-  const bool merge = !by_index && !old_by_index;  // both rows in gid order: one merge walk
+  const bool have_old = old_list.offset.extent(0) == static_cast<std::size_t>(n + 1) && old_okey.extent(0) == static_cast<std::size_t>(n);
 
   auto rows = bins.rows;
   // 2. The rows into the list, with the springs of the pairs that persist.
@@ -398,20 +383,13 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
         const slot_t b = offset(i);
         const slot_t e = offset(i + 1);
         for (slot_t s = b; s < e; ++s) idx(s) = rows(i, s - b);
-        // Carry the springs of persisting pairs.
+        // Carry the springs of persisting pairs: both rows are in order-key order, so one merge walk.
         slot_t k = have_old ? old_offset(order(i)) : 0;
         const slot_t ke = have_old ? old_offset(order(i) + 1) : 0;
-        if (!merge) {
-          for (slot_t s = b; s < e; ++s) {
-            const slot_t o = k < ke ? find_old(k, ke, idx(s)) : -1;
-            for (int a = 0; a < 3; ++a) hist(s, a) = o >= 0 ? old_hist(o, a) : 0.0;
-          }
-          return;
-        }
-        for (slot_t s = b; s < e; ++s) {  // both rows in gid order
-          const gid_t want = gid(idx(s));
-          while (k < ke && old_gid(old_idx(k)) < want) ++k;
-          if (k < ke && old_gid(old_idx(k)) == want) {
+        for (slot_t s = b; s < e; ++s) {
+          const gid_t want = okey(idx(s));
+          while (k < ke && old_okey(old_idx(k)) < want) ++k;
+          if (k < ke && old_okey(old_idx(k)) == want) {
             for (int a = 0; a < 3; ++a) hist(s, a) = old_hist(k, a);
           } else {
             for (int a = 0; a < 3; ++a) hist(s, a) = 0.0;
@@ -420,9 +398,9 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
       });
   if (nlarge > 0) {
     // 1. The partners in any order (a team counter), each slot's hist(s, 0) and hist(s, 1)
-    // holding the partner's index and gid for now (both exact in a double: < 2^53);
-    // 2. every partner to its rank among the row's gids; 3. the springs, by binary search in
-    // the old row (gid-ordered too).
+    // holding the partner's index and order key for now (both exact in a double: < 2^53);
+    // 2. every partner to its rank among the row's order keys; 3. the springs, by binary search in
+    // the old row (in order-key order too).
     large_policy.set_scratch_size(0, Kokkos::PerTeam(ScratchCounter::shmem_size(1)));
     Kokkos::parallel_for(
         "segforce::build_neighbor_list::fill_large", large_policy, KOKKOS_LAMBDA(const TeamMember& team) {
@@ -436,7 +414,7 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
             scan.partners_in_group(gr, q, [&](index_t j) {
               const slot_t s = b + Kokkos::atomic_fetch_add(&filled(0), slot_t(1));
               hist(s, 0) = static_cast<double>(j);
-              hist(s, 1) = static_cast<double>(by_index ? gid_t(j) : gid(j));
+              hist(s, 1) = static_cast<double>(okey(j));
             });
           });
           team.team_barrier();
@@ -450,8 +428,15 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
           const slot_t k0 = have_old ? old_offset(order(i)) : 0;
           const slot_t k1 = have_old ? old_offset(order(i) + 1) : 0;
           Kokkos::parallel_for(Kokkos::TeamThreadRange(team, len), [&](slot_t s) {
-            const slot_t o = k0 < k1 ? find_old(k0, k1, idx(b + s)) : -1;
-            for (int a = 0; a < 3; ++a) hist(b + s, a) = o >= 0 ? old_hist(o, a) : 0.0;
+            const gid_t want = okey(idx(b + s));
+            slot_t lo = k0, hi = k1;
+            while (lo < hi) {
+              const slot_t mid = lo + (hi - lo) / 2;
+              if (old_okey(old_idx(mid)) < want) lo = mid + 1;
+              else hi = mid;
+            }
+            const bool found = lo < k1 && old_okey(old_idx(lo)) == want;
+            for (int a = 0; a < 3; ++a) hist(b + s, a) = found ? old_hist(lo, a) : 0.0;
           });
         });
   }
@@ -470,37 +455,35 @@ void build_pair_links(const ParticleState& state, NeighborList& list) {
   auto link = list.link;
   auto owned = list.owned;
   auto shift = list.row_shift;
-  auto gid = state.gid;
-  const bool by_index = list.by_index;  // the rows' order, and so the owner: the later of the two
+  auto okey = state.okey;  // the rows' order (ParticleState::okey)
   // 1. Each particle's first owned slot, and its rows: an exclusive prefix sum of the owned
   // counts, so that the rows of all pairs are dense in particle order.
   Kokkos::parallel_scan(
       "segforce::build_pair_links::rows", Kokkos::RangePolicy<ExecSpace>(0, n),
       KOKKOS_LAMBDA(index_t i, slot_t & row, bool final) {
-        const gid_t key = by_index ? gid_t(i) : gid(i);
+        const gid_t key = okey(i);
         slot_t first_owned = offset(i + 1);
-        for (slot_t k = offset(i + 1) - 1; k >= offset(i) && (by_index ? gid_t(idx(k)) : gid(idx(k))) > key; --k)
-          first_owned = k;
+        for (slot_t k = offset(i + 1) - 1; k >= offset(i) && okey(idx(k)) > key; --k) first_owned = k;
         if (final) {
           owned(i) = first_owned;
           shift(i) = row - first_owned;
         }
         row += offset(i + 1) - first_owned;
       });
-  // 2. The links of the partners' slots: j's slots are in the rows' order, a binary search
+  // 2. The links of the partners' slots: j's slots are in ascending partner order key, a binary search
   // finds i among them (for an owned slot too: the check that the list is symmetric).
   index_t missing = 0;
   Kokkos::parallel_reduce(
       "segforce::build_pair_links", Kokkos::RangePolicy<ExecSpace>(0, n),
       KOKKOS_LAMBDA(index_t i, index_t & bad) {
-        const gid_t key = by_index ? gid_t(i) : gid(i);
+        const gid_t key = okey(i);
         const slot_t split = owned(i);
         for (slot_t k = offset(i); k < offset(i + 1); ++k) {
           const index_t j = idx(k);
           slot_t lo = offset(j), hi = offset(j + 1);
           while (lo < hi) {
             const slot_t mid = lo + (hi - lo) / 2;
-            if ((by_index ? gid_t(idx(mid)) : gid(idx(mid))) < key) lo = mid + 1;
+            if (okey(idx(mid)) < key) lo = mid + 1;
             else hi = mid;
           }
           if (lo < offset(j + 1) && idx(lo) == i) {

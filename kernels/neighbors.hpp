@@ -1,9 +1,10 @@
 #pragma once
 // Contact detection: per-system cell grids, particles sorted by cell at every rebuild, and a
 // full Verlet list (each particle lists all partners within r_i + r_j + skin) whose entries are
-// kept in ascending partner gid. That order makes each particle's force sum independent of
-// where particles sit in memory, so the trajectory does not depend on when rebuilds happen,
-// on the thread count, or on the other systems of a batch.
+// kept in ascending partner order key (ParticleState::okey, a persistent id of its own). That
+// order makes each particle's force sum independent of where particles sit in memory, so the
+// trajectory does not depend on when rebuilds happen, on the thread count, or on the other
+// systems of a batch.
 //
 // Particles larger than their system's r_large (intruders) are not binned with the others:
 // every particle checks its system's short list of large ones directly, and a large particle
@@ -22,18 +23,13 @@ struct NeighborList {
   IndexView idx;    // partner index per slot
   Vec3View xi;      // tangential spring per slot (this side's copy), m
   // The pair-once scheme's rows (filled by build_pair_links; empty when the engine does not
-  // need them). A particle owns the pairs whose partner has a higher gid, its slots
+  // need them). A particle owns the pairs whose partner has a higher order key, its slots
   // [owned(i), offset(i + 1)); the results of each pair lie in one row, the rows of all pairs
   // dense in the owners' order: slot k of i, if i owns the pair, at row k + row_shift(i).
   SlotView owned;      // per particle: its first owned slot
   SlotView row_shift;  // per particle: row of an owned slot minus the slot
   SlotView link;       // per slot [offset(i), owned(i)) of a pair j owns: the row of the pair
   slot_t slots = 0;
-  // The rows' order: ascending partner gid (false), or ascending partner index, the order of the
-  // last sort (true; the scatter scheme's, contact_forces.hpp). A sum in gid order does not
-  // depend on where particles sit in memory; a sum in index order depends on the sort, and so
-  // on when rebuilds happen (the skin), but not on the thread count or the batch.
-  bool by_index = false;
 };
 
 struct CellBins {
@@ -49,7 +45,7 @@ struct CellBins {
   IndexView cell_count;   // per global cell (size ncells+1)
   IndexView rank;         // per particle: its place among its cell's particles
   // Scratch of build_neighbor_list's one search per bed particle (kept between rebuilds): each
-  // particle's partners in gid order, up to row_cap of them, before they go into the list. In the
+  // particle's partners in order-key order, up to row_cap of them, before they go into the list. In the
   // memory space's own layout: a particle's row contiguous on the host (LayoutRight), the threads
   // of a GPU warp, which search consecutive particles, reading and writing adjacent words at each
   // slot (LayoutLeft; not yet timed on a GPU). The capacity only grows: one long row (a sphere
@@ -82,18 +78,16 @@ void size_cell_grids(std::vector<SystemGeometry>& geoms, const std::vector<doubl
 void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, const GeometryView& geom,
                   index_t nsystems);
 
-// Builds `list` (entries in ascending partner gid) from the sorted state and bins, and carries
-// each persisting pair's spring over from `old_list`, whose particle i is now at the position p
-// with bins.order(p) == i. `old_gid` is the gid array in the old order.
-// A bed particle's candidates are searched once: its partners go in gid order into a scratch row
+// Builds `list` (entries in ascending partner order key) from the sorted state and bins, and
+// carries each persisting pair's spring over from `old_list`, whose particle i is now at the
+// position p with bins.order(p) == i. `old_okey` is the order-key array in the old order.
+// A bed particle's candidates are searched once: its partners go in key order into a scratch row
 // of bins.row_cap slots (grown, and the search redone, when a row is longer), then into the list.
-// `by_index`: the rows in ascending partner index instead (NeighborList::by_index).
 void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
-                         double skin, const NeighborList& old_list, const GidView& old_gid, NeighborList& list,
-                         bool by_index = false);
+                         double skin, const NeighborList& old_list, const GidView& old_okey, NeighborList& list);
 
-// Fills list.owned, list.row_shift and list.link (a particle owns the pairs whose partner comes
-// later in its row's order: a higher gid, or a higher index when list.by_index; every list is symmetric: j lists i whenever i
+// Fills list.owned, list.row_shift and list.link (a particle owns the pairs whose partner has the
+// higher order key; every list is symmetric: j lists i whenever i
 // lists j, the cut-off being symmetric; a list that is not throws). The rows number
 // list.slots / 2 pairs.
 void build_pair_links(const ParticleState& state, NeighborList& list);

@@ -16,6 +16,14 @@ struct ParticleState {
   ByteView material, mobility, flags;
   IndexView system;
   GidView gid;  // persistent id: global order of creation, unique across the batch
+  // Persistent order key: the order in which each particle's pairs are summed (the neighbour
+  // rows' order, kernels/neighbors.hpp). A permutation of its system's gids, which the engine
+  // draws once, from the particles' places when it is built (Engine: by the cells of the first
+  // sort at the default skin, then gid), and which moves with the particle from then on: so a
+  // sum in key order is as independent of sorts, rebuilds, skins and batches as one in gid
+  // order, while particles of close keys start close in memory (the scatter scheme goes
+  // through them in key order).
+  GidView okey;
 
   index_t size() const { return static_cast<index_t>(x.extent(0)); }
 
@@ -33,6 +41,7 @@ struct ParticleState {
     flags = ByteView("segforce::ParticleState::flags", n);
     system = IndexView("segforce::ParticleState::system", n);
     gid = GidView("segforce::ParticleState::gid", n);
+    okey = GidView("segforce::ParticleState::okey", n);
   }
 };
 

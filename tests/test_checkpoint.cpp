@@ -154,7 +154,7 @@ TEST(CheckpointRestart, ShearRunContinuedTwiceIsBitwiseTheUninterruptedRun) {
 const char* kIntruderCase =
     "[run]\nsettle_time = 0.03\nshear_time = 0.04\nprofile_interval = 0.002\nprogress = false\n"
     "[bed]\nlength = 5\nwidth = 5\nheight = 8\nseed = 1\n"
-    "[intruder]\nsize_ratio = 1.5\nsettle_in_time = 0.02\nmeasure_time = 0.3\nmin_time = 0\ntarget_rel_error = 0.9\n"
+    "[intruder]\nsize_ratio = 1.5\nsettle_in_time = 0.02\nmeasure_time = 0.3\nmin_time = 0\ntarget_rel_error = 2\n"
     "[output]\nsnapshot_interval = 0.1\ncheckpoint_interval = 0.06\nkeep_checkpoint = true\n"
     "checkpoint_wall_interval = 0\n";
 

@@ -303,19 +303,17 @@ TEST(Determinism, BatchEqualsSingleBitwise) {
 }
 
 
-// Reference: the gather scheme (each pair evaluated from both sides) over rows in the same order.
-// The pair-once scheme evaluates each pair once and gathers +F / -F in the same slot order, the
-// sliced scheme is the gather kernel over the same slots laid out in slices, and the scatter
-// scheme adds each pair's force to both particles as it goes through them in the rows' order, in
-// any number of ranges at once; so every force, torque, spring and hence the whole trajectory
-// must be the same bit for bit (kernels/contact_forces.hpp), with the rows in gid order and in
-// index order alike. Three systems of a batch (two materials, a frozen floor, a large intruder,
+// Reference: the gather scheme (each pair evaluated from both sides). The pair-once scheme
+// evaluates each pair once and gathers +F / -F in the same slot order, the sliced scheme is the
+// gather kernel over the same slots laid out in slices, and the scatter scheme adds each pair's
+// force to both particles as it goes through them in the rows' order (order keys), in any number
+// of ranges at once; so every force, torque, spring and hence the whole trajectory must be the
+// same bit for bit (kernels/contact_forces.hpp). Three systems of a batch (two materials, a frozen floor, a large intruder,
 // a gas), one of them with a tethered, stabilised particle and a rigid lid moving sideways, over
 // 1500 steps with rebuilds; compared with memcmp through the saved states (springs by gid pair
 // included).
 struct SchemeCase {
   ForceScheme scheme;
-  EngineConfig::Rows rows;
   index_t chunks;  // scatter only (0: the thread count)
   const char* name;
 };
@@ -329,7 +327,6 @@ TEST_P(ForceSchemeEqualsGather, Bitwise) {
   EngineConfig cfg;
   cfg.dt = 1e-5;
   cfg.skin = 2e-4;
-  cfg.rows = c.rows;
   cfg.force_scheme = ForceScheme::gather;
   Engine gather(cfg, mats, specs);
   cfg.force_scheme = c.scheme;
@@ -337,8 +334,6 @@ TEST_P(ForceSchemeEqualsGather, Bitwise) {
   Engine once(cfg, mats, specs);
   ASSERT_EQ(gather.force_scheme(), ForceScheme::gather);
   ASSERT_EQ(once.force_scheme(), c.scheme);
-  ASSERT_EQ(gather.rows_by_index(), c.rows == EngineConfig::Rows::by_index);
-  ASSERT_EQ(once.rows_by_index(), gather.rows_by_index());
   // More than one slice of SlicedRows::kWidth particles, the last one partial; more particles
   // than ranges of the scatter scheme (64 ranges of a few particles: most pairs cross two).
   ASSERT_GT(once.state().size(), 2 * SlicedRows::kWidth);
@@ -375,88 +370,94 @@ TEST_P(ForceSchemeEqualsGather, Bitwise) {
   EXPECT_GT(gather.rebuild_count(), 2);
 }
 
-using Rows = EngineConfig::Rows;
 INSTANTIATE_TEST_SUITE_P(ForceSchemes, ForceSchemeEqualsGather,
-                         ::testing::Values(SchemeCase{ForceScheme::pair_once, Rows::by_gid, 0, "PairOnce"},
-                                           SchemeCase{ForceScheme::sliced, Rows::by_gid, 0, "Sliced"},
-                                           SchemeCase{ForceScheme::scatter, Rows::by_gid, 0, "ScatterByGid"},
-                                           SchemeCase{ForceScheme::scatter, Rows::by_gid, 7, "ScatterByGid7Ranges"},
-                                           SchemeCase{ForceScheme::pair_once, Rows::by_index, 0, "PairOnceByIndex"},
-                                           SchemeCase{ForceScheme::scatter, Rows::by_index, 1, "ScatterByIndex1Range"},
-                                           SchemeCase{ForceScheme::scatter, Rows::by_index, 2, "ScatterByIndex2Ranges"},
-                                           SchemeCase{ForceScheme::scatter, Rows::by_index, 7, "ScatterByIndex7Ranges"},
-                                           SchemeCase{ForceScheme::scatter, Rows::by_index, 64, "ScatterByIndex64Ranges"}),
+                         ::testing::Values(SchemeCase{ForceScheme::pair_once, 0, "PairOnce"},
+                                           SchemeCase{ForceScheme::sliced, 0, "Sliced"},
+                                           SchemeCase{ForceScheme::scatter, 0, "Scatter"},
+                                           SchemeCase{ForceScheme::scatter, 1, "Scatter1Range"},
+                                           SchemeCase{ForceScheme::scatter, 2, "Scatter2Ranges"},
+                                           SchemeCase{ForceScheme::scatter, 7, "Scatter7Ranges"},
+                                           SchemeCase{ForceScheme::scatter, 64, "Scatter64Ranges"}),
                          [](const ::testing::TestParamInfo<SchemeCase>& p) { return std::string(p.param.name); });
 
-// Reference: the gather scheme over rows in gid order. Rows in index order hold the same pairs
-// in another order, so the forces and torques of a state are the same sums of the same terms
-// added in another order: equal to within a few roundings of the largest term (here 1e-12 of
-// the largest force or torque), not bit for bit, and the contact network lists the same pairs,
-// in ascending gid pairs, with the same normal forces to rounding (contact_network.hpp). The
-// three systems of the test above, after 300 steps, one step from the same state.
-TEST(ForceSchemes, RowsInIndexOrderGiveTheSameForcesToRounding) {
+// Reference: the documented rule (ParticleState::okey, Engine's constructor): each system's order
+// keys are a permutation of its own gids, drawn from the particles' cells (z first) on the grid
+// of the default skin, whatever the skin and the other systems of the batch; a
+// restore takes the saved keys, or the gids from a checkpoint without keys, and refuses keys
+// that are not such a permutation.
+TEST(OrderKeys, ArePerSystemPermutationsByCellAndTravelWithCheckpoints) {
   std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), gas_system()};
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
   EngineConfig cfg;
   cfg.dt = 1e-5;
   cfg.skin = 2e-4;
-  cfg.force_scheme = ForceScheme::gather;
-  Engine settled(cfg, mats, specs);
-  settled.run(300);
-  const EngineState st = settled.save();
-  cfg.rows = Rows::by_gid;
-  Engine by_gid(cfg, mats, specs);
-  cfg.rows = Rows::by_index;
-  cfg.force_scheme = ForceScheme::scatter;
-  Engine by_index(cfg, mats, specs);
-  ASSERT_FALSE(by_gid.rows_by_index());
-  ASSERT_TRUE(by_index.rows_by_index());
-  // The same state and springs; one step: the same drift, then each engine's forces.
-  by_gid.restore(st);
-  by_index.restore(st);
-  by_gid.step();
-  by_index.step();
-  const EngineState a = by_gid.save(), b = by_index.save();
-  ASSERT_EQ(a.f.size(), b.f.size());
-  double fmax = 0, tmax = 0;
-  for (std::size_t k = 0; k < a.f.size(); ++k) fmax = std::max(fmax, std::abs(a.f[k]));
-  for (std::size_t k = 0; k < a.t.size(); ++k) tmax = std::max(tmax, std::abs(a.t[k]));
-  ASSERT_GT(fmax, 0);
-  ASSERT_GT(tmax, 0);
-  int differ = 0;
-  for (std::size_t k = 0; k < a.f.size(); ++k) {
-    EXPECT_NEAR(a.f[k], b.f[k], 1e-12 * fmax) << "force component " << k;
-    differ += a.f[k] != b.f[k] ? 1 : 0;
+  const Engine batch(cfg, mats, specs);
+  const EngineState st = batch.save();
+  ASSERT_EQ(st.okey.size(), st.particles());
+  std::size_t begin = 0;
+  int z_ordered = 0, pairs = 0;
+  for (std::size_t s = 0; s < specs.size(); ++s) {
+    const std::size_t n = specs[s].particles.size();
+    std::vector<char> seen(n, 0);
+    for (std::size_t g = begin; g < begin + n; ++g) {
+      ASSERT_GE(st.okey[g], static_cast<gid_t>(begin)) << "system " << s;
+      ASSERT_LT(st.okey[g], static_cast<gid_t>(begin + n)) << "system " << s;
+      ASSERT_FALSE(seen[st.okey[g] - begin]) << "system " << s << ": key " << st.okey[g] << " twice";
+      seen[st.okey[g] - begin] = 1;
+    }
+    // Alone, with another skin: the same keys, less the system's offset.
+    EngineConfig other = cfg;
+    other.skin = 5e-4;
+    const EngineState alone = Engine(other, mats, {specs[s]}).save();
+    for (std::size_t g = 0; g < n; ++g) ASSERT_EQ(alone.okey[g] + static_cast<gid_t>(begin), st.okey[begin + g]) << "system " << s;
+    // Cells z first: a particle well below another has the lower key.
+    const double h = 2 * specs[s].particles[n / 2].radius;
+    for (std::size_t a = 0; a < n; ++a)
+      for (std::size_t b = 0; b < n; ++b)
+        if (st.x[3 * (begin + b) + 2] - st.x[3 * (begin + a) + 2] > 2.5 * h) {
+          ++pairs;
+          z_ordered += st.okey[begin + a] < st.okey[begin + b] ? 1 : 0;
+        }
+    begin += n;
   }
-  for (std::size_t k = 0; k < a.t.size(); ++k) EXPECT_NEAR(a.t[k], b.t[k], 1e-12 * tmax) << "torque component " << k;
-  const ContactNetwork na = by_gid.contact_network(true), nb = by_index.contact_network(true);
-  ASSERT_EQ(na.npairs, nb.npairs);
-  ASSERT_GT(na.npairs, 30);
-  auto pa = Kokkos::create_mirror_view_and_copy(HostSpace(), na.pairs);
-  auto pb = Kokkos::create_mirror_view_and_copy(HostSpace(), nb.pairs);
-  auto fa = Kokkos::create_mirror_view_and_copy(HostSpace(), na.normal_force);
-  auto fb = Kokkos::create_mirror_view_and_copy(HostSpace(), nb.normal_force);
-  double nmax = 0;
-  for (index_t p = 0; p < na.npairs; ++p) nmax = std::max(nmax, std::abs(fa(p)));
-  for (index_t p = 0; p < na.npairs; ++p) {
-    ASSERT_EQ(pa(p, 0), pb(p, 0)) << "pair " << p;
-    ASSERT_EQ(pa(p, 1), pb(p, 1)) << "pair " << p;
-    EXPECT_NEAR(fa(p), fb(p), 1e-12 * nmax) << "pair " << p;
-  }
-  // Which components differ depends on the sort; print it rather than require it.
-  std::printf("force components that differ in their last bits: %d of %zu\n", differ, a.f.size());
+  ASSERT_GT(pairs, 1000);
+  EXPECT_EQ(z_ordered, pairs);
+  // Not the gids: the test would not see keys that are ignored.
+  int moved = 0;
+  for (std::size_t g = 0; g < st.particles(); ++g) moved += st.okey[g] != static_cast<gid_t>(g) ? 1 : 0;
+  EXPECT_GT(moved, static_cast<int>(st.particles() / 4));
+  // A checkpoint without keys: the gids.
+  EngineState old = st;
+  old.okey.clear();
+  Engine e(cfg, mats, specs);
+  e.restore(old);
+  const EngineState back = e.save();
+  for (std::size_t g = 0; g < back.particles(); ++g) ASSERT_EQ(back.okey[g], static_cast<gid_t>(g));
+  // Keys that are not a permutation of each system's gids.
+  EngineState bad = st;
+  std::swap(bad.okey[0], bad.okey.back());  // across two systems
+  EXPECT_THROW(e.restore(bad), std::invalid_argument);
+  bad = st;
+  bad.okey[1] = bad.okey[0];
+  EXPECT_THROW(e.restore(bad), std::invalid_argument);
+  bad = st;
+  bad.okey.pop_back();
+  EXPECT_THROW(e.restore(bad), std::invalid_argument);
 }
 
 // Reference: the documented meaning of `automatic` (docs/case-format.md, numerics.force_scheme):
-// pair-once on CPU builds, which is what the tests run on (OpenMP), gather on GPU builds (where
+// scatter on CPU builds, which is what the tests run on (OpenMP), gather on GPU builds (where
 // pair-once measured 2.5 times slower: bench/RESULTS.md); gather whenever asked.
-TEST(ForceSchemes, AutomaticIsPairOnceOnTheHostBackendGatherOnADevice) {
+TEST(ForceSchemes, AutomaticIsScatterOnTheHostBackendGatherOnADevice) {
   const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
   EngineConfig cfg;
   ASSERT_EQ(cfg.force_scheme, ForceScheme::automatic);
-  EXPECT_EQ(Engine(cfg, mats, {pile_system()}).pair_once(), host_backend());  // host/run/kokkos_init.hpp
+  const Engine automatic(cfg, mats, {pile_system()});
+  EXPECT_EQ(automatic.scatter(), host_backend());  // host/run/kokkos_init.hpp
+  EXPECT_EQ(automatic.force_scheme(), host_backend() ? ForceScheme::scatter : ForceScheme::gather);
   cfg.force_scheme = ForceScheme::gather;
-  EXPECT_FALSE(Engine(cfg, mats, {pile_system()}).pair_once());
+  const Engine gather(cfg, mats, {pile_system()});
+  EXPECT_EQ(gather.force_scheme(), ForceScheme::gather);
 }
 
 }  // namespace

@@ -64,10 +64,12 @@ HostState host_state(const Engine& e) {
   return h;
 }
 
-// Host copy of the neighbour list, indexed by gid: partner gids and springs in list order.
+// Host copy of the neighbour list, indexed by gid: partner gids and springs in ascending partner
+// gid, and the partners' order keys in list order (the list's own order: ParticleState::okey).
 struct HostList {
   std::vector<std::vector<gid_t>> partners;
   std::vector<std::vector<Vec3>> springs;
+  std::vector<std::vector<gid_t>> keys;
 };
 
 HostList host_list(const Engine& e) {
@@ -76,15 +78,25 @@ HostList host_list(const Engine& e) {
   auto idx = Kokkos::create_mirror_view_and_copy(HostSpace(), l.idx);
   auto xi = Kokkos::create_mirror_view_and_copy(HostSpace(), l.xi);
   auto gid = Kokkos::create_mirror_view_and_copy(HostSpace(), e.state().gid);
+  auto okey = Kokkos::create_mirror_view_and_copy(HostSpace(), e.state().okey);
   const index_t n = e.state().size();
   HostList h;
   h.partners.resize(n);
   h.springs.resize(n);
-  for (index_t i = 0; i < n; ++i)
+  h.keys.resize(n);
+  std::vector<std::pair<gid_t, Vec3>> row;
+  for (index_t i = 0; i < n; ++i) {
+    row.clear();
     for (slot_t k = off(i); k < off(i + 1); ++k) {
-      h.partners[gid(i)].push_back(gid(idx(k)));
-      h.springs[gid(i)].push_back(Vec3(xi(k, 0), xi(k, 1), xi(k, 2)));
+      row.emplace_back(gid(idx(k)), Vec3(xi(k, 0), xi(k, 1), xi(k, 2)));
+      h.keys[gid(i)].push_back(okey(idx(k)));
     }
+    std::sort(row.begin(), row.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (const auto& [j, spring] : row) {
+      h.partners[gid(i)].push_back(j);
+      h.springs[gid(i)].push_back(spring);
+    }
+  }
   return h;
 }
 
@@ -120,7 +132,8 @@ std::vector<std::vector<gid_t>> brute_force(const Engine& e, const HostState& h,
 }
 
 // The list invariants: particles stay in their system's index range, index_of_gid inverts gid,
-// every particle's partners are strictly ascending in gid, and the list is symmetric.
+// every particle's partners are strictly ascending in order key (in the list), and the list is
+// symmetric.
 void check_structure(const Engine& e, const HostList& l, const char* when) {
   auto gid = Kokkos::create_mirror_view_and_copy(HostSpace(), e.state().gid);
   auto sys = Kokkos::create_mirror_view_and_copy(HostSpace(), e.state().system);
@@ -133,8 +146,10 @@ void check_structure(const Engine& e, const HostList& l, const char* when) {
     }
   for (std::size_t g = 0; g < l.partners.size(); ++g) {
     const auto& p = l.partners[g];
-    for (std::size_t k = 1; k < p.size(); ++k)
-      ASSERT_LT(p[k - 1], p[k]) << when << ": partners of gid " << g << " not strictly gid-ascending";
+    const auto& keys = l.keys[g];
+    for (std::size_t k = 1; k < keys.size(); ++k)
+      ASSERT_LT(keys[k - 1], keys[k]) << when << ": partners of gid " << g << " not strictly ascending in order key";
+    for (std::size_t k = 1; k < p.size(); ++k) ASSERT_LT(p[k - 1], p[k]) << when << ": a partner twice for gid " << g;
     for (gid_t q : p) {
       const auto& back = l.partners[q];
       ASSERT_TRUE(std::binary_search(back.begin(), back.end(), static_cast<gid_t>(g)))
@@ -366,14 +381,11 @@ TEST(NeighborHistory, SpringsSurviveForcedRebuildsBitwise) {
                         {"large_on_pile gather", large_on_pile(d), 600, ForceScheme::gather},
                         {"large_on_pile pair-once", large_on_pile(d), 600, ForceScheme::pair_once},
                         {"large_on_pile sliced", large_on_pile(d), 600, ForceScheme::sliced},
-                        // scatter's own rows are in index order, which a rebuild changes; in gid
-                        // order (EngineConfig::rows) its springs in the pair rows must carry over
-                        {"large_on_pile scatter by gid", large_on_pile(d), 600, ForceScheme::scatter}};
+                        {"large_on_pile scatter", large_on_pile(d), 600, ForceScheme::scatter}};
   for (const Case& c : cases) {
     EngineConfig cfg;
     cfg.dt = 1e-5;
     cfg.force_scheme = c.scheme;
-    cfg.rows = EngineConfig::Rows::by_gid;
     const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}});
     Engine a(cfg, mats, {c.spec}), b(cfg, mats, {c.spec});
     int max_springs = 0;

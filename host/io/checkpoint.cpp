@@ -88,6 +88,7 @@ void write_engine(H5Output& out, const EngineState& e) {
   out.dataset(g + "/system", as<std::int32_t>(e.system));
   out.dataset(g + "/spring_pairs", std::vector<std::int64_t>(e.spring_pairs.begin(), e.spring_pairs.end()), 2);
   out.dataset(g + "/springs", e.springs, 3, "m");
+  out.dataset(g + "/order_key", std::vector<std::int64_t>(e.okey.begin(), e.okey.end()));
   std::vector<double> controls(kControlValues * e.controls.size());
   for (std::size_t s = 0; s < e.controls.size(); ++s) control_to_row(e.controls[s], &controls[kControlValues * s]);
   out.dataset(g + "/controls", controls, kControlValues);
@@ -137,12 +138,18 @@ EngineState read_engine(const H5Input& in) {
     if (e.frame_shift.size() != 3 * e.controls.size())
       throw IoError(in.path() + ": " + g + "/frame_shift must have a row per system (damaged checkpoint)");
   }
+  // Checkpoints written before the order keys (2026-12-23) have none: the engine then sums in gid
+  // order, as those runs did.
+  if (in.exists(g + "/order_key")) {
+    const auto keys = in.int64s(g + "/order_key");
+    e.okey.assign(keys.begin(), keys.end());
+  }
   const std::size_t n = e.radius.size();
   const bool sizes_ok = e.x.size() == 3 * n && e.v.size() == 3 * n && e.w.size() == 3 * n && e.f.size() == 3 * n &&
                         e.t.size() == 3 * n && e.x_build.size() == 3 * n && e.mass.size() == n &&
                         e.inertia.size() == n && e.material.size() == n && e.mobility.size() == n &&
                         e.flags.size() == n && e.system.size() == n &&
-                        e.springs.size() == 3 * (e.spring_pairs.size() / 2) &&
+                        e.springs.size() == 3 * (e.spring_pairs.size() / 2) && (e.okey.empty() || e.okey.size() == n) &&
                         static_cast<std::int64_t>(n) == in.attr_int(g, "particles");
   if (!sizes_ok) throw IoError(in.path() + ": the particle arrays of " + g + " differ in length (damaged checkpoint)");
   return e;

@@ -36,7 +36,7 @@ struct ShearCase {
   double wall_max_speed = 0.2;       // m/s
   double dt_fraction = 0.2;
   double skin_d = 0.1;
-  // numerics.force_scheme: "automatic" (pair-once on CPUs, gather on GPUs), "gather", "pair-once" or "sliced" (kernels/contact_forces.hpp:
+  // numerics.force_scheme: "automatic" (scatter on CPUs, gather on GPUs), "gather", "pair-once", "sliced" or "scatter" (kernels/contact_forces.hpp:
   // the same trajectory, a different speed)
   ForceScheme force_scheme = ForceScheme::automatic;
   // numerics.sheared_frame: the rebuild test measures displacements from the lid's affine field
