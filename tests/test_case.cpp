@@ -108,10 +108,13 @@ TEST(Output, UncommittedFileIsNotLeftUnderTheFinalName) {
 // weight (static equilibrium: the only other forces are gravity and contacts with the floor),
 // and the bulk packing fraction must lie in the range of random packings of frictional spheres
 // (0.55 random loose .. 0.64 random close; Onoda & Liniger 1990, Scott & Kilgour 1969).
+// The floor's load is read at the instant the bed counts as settled, so the bed must be still
+// enough for the 1 % check: at the default run.ke_stop (1e-6 m g d per sphere) what is left of
+// its vibration moved the instantaneous load by 1.2 % in one realisation; 1e-8 is asked for.
 TEST(SettleJob, BedComesToRestOnTheFloor) {
   namespace fs = std::filesystem;
   CaseReader r = CaseReader::from_string(
-      "[run]\nduration = 0.6\nprogress = false\n[bed]\nlength = 6\nwidth = 6\nheight = 6\nseed = 3\n", "small.toml");
+      "[run]\nduration = 1.0\nke_stop = 1e-8\nprogress = false\n[bed]\nlength = 6\nwidth = 6\nheight = 6\nseed = 3\n", "small.toml");
   auto c = segforce::read_settle_case(r);
   c.output = (fs::temp_directory_path() / "segforce_settle_test.h5").string();
   fs::remove(c.output);
