@@ -43,10 +43,10 @@ inline const char* force_scheme_name(ForceScheme s) {
 }
 
 // What `automatic` means with this build's execution space: scatter on host backends, gather on
-// device backends. On the 2-core development VM, the 1e5 packing at rest ran 1.26 / 1.18 times
-// as fast with scatter (over rows in index order) as with pair-once on 1 / 2 threads, and the
-// sheared phase-B bench 1.04 times (bench/RESULTS.md, 2026-12-23, session 17). Scatter is a
-// host scheme: its ranges are one per thread. Not sliced on GPUs: on an H200 its bed kernel ran
+// device backends. On the 2-core development VM, the 1e5 packing at rest ran 1.20 / 1.17 times
+// as fast with scatter as with pair-once on 1 / 2 threads, and the sheared phase-B bench 1.02
+// times (bench/RESULTS.md, 2026-12-23, session 17). Scatter is a host scheme: its ranges are one
+// per thread (on a GPU, thousands of ranges of a few particles: most pairs cross two). Not sliced on GPUs: on an H200 its bed kernel ran
 // 6 % faster than gather's on a 1e6 packing at rest, but the campaign's sheared batch, which
 // rebuilds every 25 steps and copies the rows at each rebuild, ran 6 % slower (bench/RESULTS.md,
 // 2026-12-23).
