@@ -527,7 +527,7 @@ int main(int argc, char** argv) {
   app.add_option("--write-data", data_path, "write system 0 after settling as a LIGGGHTS read_data file");
   app.add_option("--read-data", read_path, "start from this data file instead of settling (one system; --n unused)");
   std::string scheme = "auto";
-  app.add_option("--scheme", scheme, "contact-force scheme: auto (pair-once on CPUs, gather on GPUs), gather, pair-once, sliced, scatter")
+  app.add_option("--scheme", scheme, "contact-force scheme: auto (scatter on CPUs, gather on GPUs), gather, pair-once, sliced, scatter")
       ->check(CLI::IsMember({"auto", "gather", "pair-once", "sliced", "scatter"}))
       ->capture_default_str();
   app.add_flag("--no-phases", no_phases, "skip the second, phase-timed pass");

@@ -312,8 +312,10 @@ struct ScatterHalo {
   PairBuffer::SharedView out;
   Vec3View f, t;
   index_t chunks, n;
+  bool reverse;
 
-  KOKKOS_INLINE_FUNCTION void operator()(index_t c) const {
+  KOKKOS_INLINE_FUNCTION void operator()(index_t c0) const {
+    const index_t c = reverse ? chunks - 1 - c0 : c0;
     const gid_t lo = chunk_lo(c, chunks, n), hi = chunk_lo(c + 1, chunks, n);
     for (gid_t g = lo; g < hi; ++g) {
       const index_t i = ord.at(g);
@@ -349,8 +351,10 @@ struct ScatterOwn {
   ControlView control;
   ScalarView inertia;
   bool kick;
+  bool reverse;
 
-  KOKKOS_INLINE_FUNCTION void operator()(index_t c) const {
+  KOKKOS_INLINE_FUNCTION void operator()(index_t c0) const {
+    const index_t c = reverse ? chunks - 1 - c0 : c0;
     const gid_t lo = chunk_lo(c, chunks, n), hi = chunk_lo(c + 1, chunks, n);
     const PairLaw& law = pair.law;
     for (gid_t g = lo; g < hi; ++g) {
@@ -393,11 +397,11 @@ void scatter_forces(const RowPair<Sync, Advance>& pair, const ParticleState& sta
   const ScatterOrder ord{state.okey, pairs.by_key};
   Kokkos::parallel_for("segforce::compute_forces::halo", Kokkos::RangePolicy<ExecSpace>(0, chunks),
                        ScatterHalo<Sync, Advance>{pair, list.offset, list.owned, list.link, list.idx, ord,
-                                                  pairs.shared, state.f, state.t, chunks, n});
+                                                  pairs.shared, state.f, state.t, chunks, n, pairs.reverse});
   Kokkos::parallel_for("segforce::compute_forces::scatter", Kokkos::RangePolicy<ExecSpace>(0, chunks),
                        ScatterOwn<Sync, Advance>{pair, list.offset, list.owned, list.row_shift, list.idx, ord,
                                                  pairs.shared, state.f, state.t, chunks, n, state.flags,
-                                                 control, state.inertia, kick});
+                                                 control, state.inertia, kick, pairs.reverse});
 }
 
 }  // namespace

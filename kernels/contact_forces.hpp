@@ -1,7 +1,8 @@
 #pragma once
-// Force evaluation: every particle gathers its own contact force and torque over its key-ordered
-// neighbour slots (no atomics, so sums are bitwise reproducible), then adds the body forces its
-// system's controls ask for: gravity, the stabilising force and the vertical tether.
+// Force evaluation: every particle's contact force and torque are summed over its key-ordered
+// neighbour slots in slot order (no atomics, so sums are bitwise reproducible), then the body
+// forces its system's controls ask for are added: gravity, the stabilising force and the
+// vertical tether.
 //
 // Four schemes, one result. `gather` evaluates each pair from both sides (the contact law is
 // written so that the two evaluations are exact negatives); `sliced` is the gather kernel over a
@@ -15,9 +16,9 @@
 // On the 2-core development VM (bench/RESULTS.md, "Force schemes"), one thread, 10^4 spheres,
 // pair-once runs ~1.4x as fast as gather since its pair pass runs the law as the gather kernel
 // does (overlap first, compile time flags) and its gather pass adds every slot without a branch.
-// So `automatic` is pair-once where the kernels run on the host (OpenMP, Serial) and gather on
-// GPUs, where pair-once ran 2.5 times slower than gather on an H100 (1e5 packing: 2.7e8 against
-// 6.8e8 particle-steps/s; bench/RESULTS.md, "GPU") (default_force_scheme()).
+// Pair-once ran 2.5 times slower than gather on an H100 (1e5 packing: 2.7e8 against 6.8e8
+// particle-steps/s; bench/RESULTS.md, "GPU"). `scatter` (below) goes one step further on the
+// host; `automatic` is scatter there and gather on GPUs (default_force_scheme()).
 #include "kernels/hertz_mindlin.hpp"
 #include "kernels/neighbors.hpp"
 
@@ -82,6 +83,9 @@ struct PairBuffer {
   // map, current after every sort).
   index_t chunks = 0;
   IndexView by_key;
+  // For tests: each launch numbers its ranges backwards (range c runs as chunks - 1 - c), so
+  // that a range that read what another range of the same launch writes would show.
+  bool reverse = false;
   // Sizes the buffer for `pairs` pairs (keeps it when large enough; the contents are undefined
   // after a reallocation: springs_to_rows fills the springs).
   void reserve(slot_t pairs);

@@ -216,10 +216,11 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
     Kokkos::deep_copy(state_.system, system);
     Kokkos::deep_copy(state_.gid, gid);
     // The order keys (ParticleState::okey): each system's particles by the cells they start in,
-    // then gid, on the grid the neighbour search would use with the default skin (0.2 of the
-    // median radius, whatever the skin is): with that skin the keys start in the state's own
-    // order after the first sort (the scatter scheme goes through memory in order), and no
-    // other skin and no other system of the batch changes them.
+    // then gid, on the grid the neighbour search would use with a skin of 0.2 of the system's
+    // own median radius, whatever the skin is. Where that is the skin (the default's, for
+    // system 0 and systems of its median), the keys start in the state's own order after the
+    // first sort (the scatter scheme then goes through memory in order); with another skin they
+    // start close to it. No skin and no other system of the batch changes them.
     auto okey = Kokkos::create_mirror_view(state_.okey);
     std::vector<std::pair<long long, gid_t>> keys;  // (cell, gid)
     for (index_t s = 0; s < S; ++s) {
@@ -231,7 +232,9 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
       for (index_t k = g.begin; k < g.end; ++k) {
         int c[3];
         cell_coords(g, Vec3(x(k, 0), x(k, 1), x(k, 2)), c);
-        keys.emplace_back(cell_index(g, c[0], c[1], c[2]), static_cast<gid_t>(k));
+        // In 64 bits: this grid is not size-checked as the search's is (its cells may be finer).
+        const long long cell = (1LL * c[2] * g.ncell[1] + c[1]) * g.ncell[0] + c[0];
+        keys.emplace_back(cell, static_cast<gid_t>(k));
       }
       std::sort(keys.begin(), keys.end());
       for (std::size_t r = 0; r < keys.size(); ++r) okey(keys[r].second) = g.begin + static_cast<gid_t>(r);
@@ -279,6 +282,7 @@ void Engine::rebuild() {
     map_gids(state_.okey, index_of_key_, state_.size());
     pairs_.by_key = index_of_key_;
     pairs_.chunks = config_.scatter_chunks > 0 ? config_.scatter_chunks : ExecSpace().concurrency();
+    pairs_.reverse = config_.scatter_reverse;
   }
   reset_frames();
   ++rebuilds_;
@@ -530,6 +534,9 @@ EngineState systems_of(const EngineState& st, const std::vector<index_t>& keep) 
     out.system.push_back(s);
   }
   // The order keys are gids of the same system: renumbered as the gids are.
+  if (!st.okey.empty() && st.okey.size() != n)
+    throw std::invalid_argument("systems_of: " + std::to_string(st.okey.size()) + " order keys for " +
+                                std::to_string(n) + " particles");
   if (st.okey.size() == n)
     for (std::size_t g = 0; g < n; ++g)
       if (new_gid[g] >= 0) out.okey.push_back(new_gid[static_cast<std::size_t>(st.okey[g])]);
@@ -559,13 +566,13 @@ void Engine::saved_springs(std::vector<gid_t>& pairs, std::vector<double>& sprin
   const auto idx = to_host(list_.idx);
   sync_springs();
   const auto xi = to_host(list_.xi);
-  std::vector<std::pair<gid_t, slot_t>> row;  // (partner gid, slot): a row in index order sorted by gid
+  std::vector<std::pair<gid_t, slot_t>> row;  // (partner gid, slot): a row (in key order) sorted by gid
   for (index_t g = 0; g < state_.size(); ++g) {
     const index_t i = map(g);
     row.clear();
     for (slot_t k = offset(i); k < offset(i + 1); ++k)
       if (!is_positive_zero(load(xi, k))) row.emplace_back(gid(idx(k)), k);
-    std::sort(row.begin(), row.end());  // the rows are in order-key order
+    std::sort(row.begin(), row.end());  // the rows are in order-key order; the pairs go out by gid
     for (const auto& [partner, k] : row) {
       pairs.push_back(g);
       pairs.push_back(partner);

@@ -21,12 +21,14 @@ struct EngineConfig {
   bool synchronised = true;  // Vyas et al. 2025 velocity split (see hertz_mindlin.hpp)
   double large_ratio = 1.6;  // a particle is "large" above large_ratio x its system's median radius
   double overlap_warn = 0.01, overlap_stop = 0.05;  // max overlap / radius thresholds
-  // Contact-force scheme (contact_forces.hpp): automatic is default_force_scheme() (pair-once
-  // on CPUs, gather on GPUs). Every scheme gives the same trajectory.
+  // Contact-force scheme (contact_forces.hpp): automatic is default_force_scheme() (scatter on
+  // CPUs, gather on GPUs). Every scheme gives the same trajectory.
   ForceScheme force_scheme = ForceScheme::automatic;
-  // The scatter scheme's ranges of gids done at once (PairBuffer::chunks); 0: the execution
-  // space's concurrency (its thread count on the host). The trajectory does not depend on it.
+  // The scatter scheme's ranges of order keys done at once (PairBuffer::chunks); 0: the
+  // execution space's concurrency (its thread count on the host). The trajectory does not
+  // depend on it.
   index_t scatter_chunks = 0;
+  bool scatter_reverse = false;  // for tests: PairBuffer::reverse
   // The rebuild test measures displacements from the affine field that carries each system's
   // rigid wall (DriftFrame, kernels/integrate.hpp); false: from rest, max|x - x0| <= skin / 2.
   // Either way the list holds every touching pair and the trajectory is the same; the frame
@@ -70,7 +72,9 @@ struct EngineState {
   std::vector<gid_t> spring_pairs;  // 2 per pair
   std::vector<double> springs;      // 3 per pair
   // Each particle's order key (ParticleState::okey); empty (a checkpoint of an older version,
-  // whose rows were in gid order) reads as okey = gid, which continues such a run bitwise.
+  // whose rows were in gid order) reads as okey = gid, so that the restored engine sums as that
+  // version did. (An engine built afresh from its particles, as an intruder run's phase B is
+  // from phase A's beds, draws new keys: such a run does not continue as the old version's.)
   std::vector<gid_t> okey;
   std::vector<SystemControl> controls;  // per system
   // Per system, the rigid wall's displacement since the last rebuild (DriftFrame::shift, 3 per
@@ -81,7 +85,8 @@ struct EngineState {
 };
 
 // The particles of system `s` of a saved state as specs (gid order), to rebuild an engine with
-// exactly these particles; the density is recovered from mass and radius.
+// exactly these particles; the density is recovered from mass and radius. The new engine draws
+// its own order keys; restore() gives it the saved ones.
 std::vector<ParticleSpec> particles_of(const EngineState& state, index_t s);
 
 // The saved state of some of its systems only (`keep`: ascending system indices), renumbered
@@ -168,7 +173,8 @@ class Engine {
   bool scatter() const { return scheme_ == ForceScheme::scatter; }
   // The schemes that keep a row per pair (PairBuffer): pair-once and scatter.
   bool pair_rows() const { return pair_once() || scatter(); }
-  // The index of each order key (ParticleState::okey), current after every rebuild.
+  // The index of each order key (ParticleState::okey), current after every rebuild; the scatter
+  // scheme's map, empty with the other schemes.
   const IndexView& index_of_key() const { return index_of_key_; }
   const IndexView& index_of_gid() const { return index_of_gid_; }
   index_t nsystems() const { return static_cast<index_t>(geom_host_.size()); }

@@ -46,6 +46,7 @@ inline ::testing::AssertionResult same_bits(const EngineState& a, const EngineSt
   check("system", a.system, b.system);
   check("spring_pairs", a.spring_pairs, b.spring_pairs);
   check("springs", a.springs, b.springs);
+  check("okey", a.okey, b.okey);
   check("controls", a.controls, b.controls);
   check("frame_shift", a.frame_shift, b.frame_shift);
   if (diff.empty()) return ::testing::AssertionSuccess();

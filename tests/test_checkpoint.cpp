@@ -149,8 +149,8 @@ TEST(CheckpointRestart, ShearRunContinuedTwiceIsBitwiseTheUninterruptedRun) {
 // its settle-in and the sampled measurement with its stopping rule) stopped once in each phase
 // and continued: the result (the intruder's series, z_eq, F and their errors, the stop reason),
 // the snapshots across both phases and the final checkpoint are bitwise those of the run that
-// never stopped. The target error is loose so that the stopping rule ends the measurement (at
-// its first look, 0.25 s in) after the second restart. ~0.35 s simulated per run.
+// never stopped. The target error (2) is loose on purpose, so that the stopping rule surely ends
+// the measurement at its first look (0.25 s in), after the second restart. ~0.35 s simulated per run.
 const char* kIntruderCase =
     "[run]\nsettle_time = 0.03\nshear_time = 0.04\nprofile_interval = 0.002\nprogress = false\n"
     "[bed]\nlength = 5\nwidth = 5\nheight = 8\nseed = 1\n"

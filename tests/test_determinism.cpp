@@ -5,9 +5,10 @@
 //    OpenMP threads must print the same hash of its final state;
 //  - batching: each system of a batch against the same system run alone. By design
 //    (kernels/particles.hpp, kernels/reductions.hpp) a system keeps its own index range, its
-//    force sums run over gid-ordered slots and its reductions over gid-ordered chunks that
+//    force sums run over key-ordered slots (ParticleState::okey) and its reductions over gid-ordered chunks that
 //    start at the system's first gid, so nothing of the other systems (nor the batch's
 //    rebuild schedule, which follows the fastest system) may change a single bit.
+#include "host/io/checkpoint.hpp"
 #include "host/run/kokkos_init.hpp"
 #include "tests/restart_support.hpp"
 #include "tests/test_support.hpp"
@@ -19,6 +20,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <functional>
 #include <random>
 #include <string>
@@ -316,6 +318,7 @@ struct SchemeCase {
   ForceScheme scheme;
   index_t chunks;  // scatter only (0: the thread count)
   const char* name;
+  bool reverse = false;  // scatter only: each launch's ranges numbered backwards (PairBuffer::reverse)
 };
 
 class ForceSchemeEqualsGather : public ::testing::TestWithParam<SchemeCase> {};
@@ -331,6 +334,7 @@ TEST_P(ForceSchemeEqualsGather, Bitwise) {
   Engine gather(cfg, mats, specs);
   cfg.force_scheme = c.scheme;
   cfg.scatter_chunks = c.chunks;
+  cfg.scatter_reverse = c.reverse;
   Engine once(cfg, mats, specs);
   ASSERT_EQ(gather.force_scheme(), ForceScheme::gather);
   ASSERT_EQ(once.force_scheme(), c.scheme);
@@ -377,7 +381,10 @@ INSTANTIATE_TEST_SUITE_P(ForceSchemes, ForceSchemeEqualsGather,
                                            SchemeCase{ForceScheme::scatter, 1, "Scatter1Range"},
                                            SchemeCase{ForceScheme::scatter, 2, "Scatter2Ranges"},
                                            SchemeCase{ForceScheme::scatter, 7, "Scatter7Ranges"},
-                                           SchemeCase{ForceScheme::scatter, 64, "Scatter64Ranges"}),
+                                           SchemeCase{ForceScheme::scatter, 64, "Scatter64Ranges"},
+                                           // a range that depended on another of its launch
+                                           // would see it run in the other order
+                                           SchemeCase{ForceScheme::scatter, 64, "Scatter64RangesBackwards", true}),
                          [](const ::testing::TestParamInfo<SchemeCase>& p) { return std::string(p.param.name); });
 
 // Reference: the documented rule (ParticleState::okey, Engine's constructor): each system's order
@@ -426,6 +433,27 @@ TEST(OrderKeys, ArePerSystemPermutationsByCellAndTravelWithCheckpoints) {
   int moved = 0;
   for (std::size_t g = 0; g < st.particles(); ++g) moved += st.okey[g] != static_cast<gid_t>(g) ? 1 : 0;
   EXPECT_GT(moved, static_cast<int>(st.particles() / 4));
+  // Restored, the keys come back (after sorts of their own); kept systems renumber them as their
+  // gids; a checkpoint file holds them.
+  {
+    Engine a(cfg, mats, specs), b(cfg, mats, specs);
+    a.run(300);
+    const EngineState sa = a.save();
+    b.restore(sa);
+    EXPECT_EQ(b.save().okey, sa.okey);
+    EXPECT_EQ(sa.okey, st.okey) << "the keys travel with the particles: 300 steps and their sorts leave them as drawn";
+    const std::size_t n0 = specs[0].particles.size();
+    const EngineState kept = systems_of(sa, {1, 2});
+    ASSERT_EQ(kept.okey.size(), sa.particles() - n0);
+    for (std::size_t g = n0; g < sa.particles(); ++g) EXPECT_EQ(kept.okey[g - n0], sa.okey[g] - static_cast<gid_t>(n0));
+    Checkpoint ck;
+    ck.job = "shear";
+    ck.engine = sa;
+    const std::string path = (std::filesystem::temp_directory_path() / "segforce_order_keys.checkpoint.h5").string();
+    write_checkpoint(path, ck);
+    EXPECT_EQ(read_checkpoint(path).engine.okey, sa.okey);
+    std::filesystem::remove(path);
+  }
   // A checkpoint without keys: the gids.
   EngineState old = st;
   old.okey.clear();

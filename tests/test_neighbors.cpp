@@ -5,7 +5,7 @@
 //    cutoff |dx| < r_i + r_j + skin and the same minimum image in x, y (kernels/particles.hpp);
 //  - history carry-over and skin independence are checked against a second run of the same
 //    system with a different rebuild schedule: by design (kernels/neighbors.hpp) every force
-//    sum runs over gid-ordered slots, so the two runs must agree bit for bit;
+//    sum runs over slots in order-key order (ParticleState::okey), so the two runs must agree bit for bit;
 //  - a spring starts from zero and is reset to zero when the contact ends (Hertz-Mindlin with
 //    tangential history, LIGGGHTS `tangential history`; kernels/hertz_mindlin.hpp), and the two
 //    sides of a contact carry exact negatives of each other.

@@ -4,7 +4,7 @@
 // keyed by gid pair) and the controls, compared with memcmp after M more steps.
 //
 // Why it can hold (docs/physics.md, "Determinism"): each particle sums its forces over
-// gid-ordered partners and reductions run in gid order, so nothing depends on memory order; and
+// key-ordered partners (ParticleState::okey) and reductions run in gid order, so nothing depends on memory order; and
 // the restored engine redoes the interrupted run's last neighbour rebuild from the saved rebuild
 // positions, so even the sorted order, the list and the rebuild schedule are the same.
 #include "kernels/engine.hpp"
@@ -81,8 +81,7 @@ void continue_bitwise(ForceScheme scheme) {
 
 // Every force scheme: each keeps the springs somewhere else while it steps (pair-once and scatter
 // in their pair rows, sliced in its slices), and a checkpoint and a restore go through the list's
-// copies. Scatter sums in the rows' index order, which the sort of the restored rebuild must
-// reproduce, and its saved springs come out of rows in index order.
+// copies. The rows are in order-key order, so the keys must come back with the checkpoint.
 TEST(Restart, EngineContinuesBitwiseWithContactHistory) {
   for (const ForceScheme scheme : {ForceScheme::pair_once, ForceScheme::gather, ForceScheme::sliced, ForceScheme::scatter}) {
     SCOPED_TRACE(force_scheme_name(scheme));

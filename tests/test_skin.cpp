@@ -1,6 +1,6 @@
 // The Verlet skin (numerics.skin) sets only how often the neighbour list is rebuilt and how long
 // it is, never the trajectory. Reference: each particle's list holds every partner within
-// r_i + r_j + skin in ascending gid order, a slot whose pair does not touch adds nothing and has
+// r_i + r_j + skin in ascending order key (ParticleState::okey, which the skin does not change), a slot whose pair does not touch adds nothing and has
 // its spring at zero, and a persisting contact keeps its spring through every rebuild
 // (kernels/neighbors.hpp). So a larger skin lists more non-touching pairs and rebuilds less often,
 // and a whole intruder run (loading, shear, measurement) must give bitwise the same results. So
