@@ -1,7 +1,8 @@
 #pragma once
 // The contact network for output: per particle the number of touching partners, and optionally
 // every touching pair once with its normal force (the force chains of Jing et al.'s Fig. 3b).
-// Wall-wall pairs have no contact law and are left out. Pairs come in ascending (gid_i, gid_j),
+// Wall-wall pairs have no contact law and are left out. The normal force is the law's with the
+// velocity split at t + dt (not synchronised), from the state as it is. Pairs come in ascending (gid_i, gid_j),
 // gid_i < gid_j, so the output does not depend on memory order or thread count.
 #include "kernels/contact_forces.hpp"
 

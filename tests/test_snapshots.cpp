@@ -74,6 +74,31 @@ TEST(ContactNetwork, PairsAreTheBruteForceTouchingPairs) {
   }
   EXPECT_EQ(got, want);
   for (std::size_t g2 = 0; g2 < st.particles(); ++g2) EXPECT_EQ(counts(g2), count[g2]) << "gid " << g2;
+  // Each normal force is its own pair's: the contact law evaluated here on the host for (i, j)
+  // from the saved state (the network sorts a particle's pairs by gid, its rows are in order-key
+  // order, so a force that did not move with its pair would belong to another pair).
+  auto fn = Kokkos::create_mirror_view_and_copy(HostSpace(), net.normal_force);
+  const MaterialTable mats({Material{}});
+  auto vec = [&](const std::vector<double>& a, gid_t k) { return Vec3(a[3 * k], a[3 * k + 1], a[3 * k + 2]); };
+  int checked = 0;
+  for (index_t p = 0; p < net.npairs; ++p) {
+    const gid_t i = pairs(p, 0), j = pairs(p, 1);
+    PairKinematics kin;
+    kin.dx = minimum_image(g, vec(st.x, i) - vec(st.x, j));
+    kin.vr = vec(st.v, i) - vec(st.v, j);
+    kin.wi = vec(st.w, i);
+    kin.wj = vec(st.w, j);
+    kin.ri = st.radius[i];
+    kin.rj = st.radius[j];
+    kin.meff = pair_mass(st.mass[i], st.mass[j], st.mobility[i], st.mobility[j]);
+    Vec3 spring;  // the normal force does not depend on it
+    // As the network evaluates it (kernels/contact_network.cpp): the velocity split at t + dt.
+    const PairForce pf = hertz_mindlin(mats.pair[0][0], kin, spring, cfg.dt, /*synchronised=*/false, /*advance=*/false);
+    ASSERT_TRUE(pf.touching) << "pair " << i << "-" << j;
+    EXPECT_NEAR(fn(p), pf.normal, 1e-9 * std::abs(pf.normal)) << "pair " << i << "-" << j;
+    ++checked;
+  }
+  EXPECT_GT(checked, 200);
 }
 
 TEST(ContactNetwork, NormalForceOfSpheresPressedAtRestIsHertz) {
