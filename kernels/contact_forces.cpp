@@ -294,36 +294,34 @@ void pair_once_pairs(const PairOncePairs<Sync, Advance>& kernel, index_t n) {
 KOKKOS_INLINE_FUNCTION gid_t chunk_lo(index_t c, index_t chunks, index_t n) {
   return static_cast<gid_t>(static_cast<long long>(c) * n / chunks);
 }
-
-// A particle's place in the rows' order (its order key), and the particle at a place.
-struct ScatterOrder {
-  GidView okey;
-  IndexView by_key;
-  KOKKOS_FORCEINLINE_FUNCTION gid_t key(index_t i) const { return okey(i); }
-  KOKKOS_FORCEINLINE_FUNCTION index_t at(gid_t g) const { return by_key(g); }
-};
+// The keys [lo, hi) of the launch's c0-th range (numbered backwards with PairBuffer::reverse).
+KOKKOS_INLINE_FUNCTION void chunk_keys(index_t c0, index_t chunks, index_t n, bool reverse, gid_t& lo, gid_t& hi) {
+  const index_t c = reverse ? chunks - 1 - c0 : c0;
+  lo = chunk_lo(c, chunks, n);
+  hi = chunk_lo(c + 1, chunks, n);
+}
 
 template <bool Sync, bool Advance>
 struct ScatterHalo {
   RowPair<Sync, Advance> pair;
   SlotView offset, owned, link;
-  IndexView idx;
-  ScatterOrder ord;
+  IndexView idx, by_key;  // by_key: the particle of each order key
+  GidView okey;
   PairBuffer::SharedView out;
   Vec3View f, t;
   index_t chunks, n;
   bool reverse;
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t c0) const {
-    const index_t c = reverse ? chunks - 1 - c0 : c0;
-    const gid_t lo = chunk_lo(c, chunks, n), hi = chunk_lo(c + 1, chunks, n);
+    gid_t lo, hi;
+    chunk_keys(c0, chunks, n, reverse, lo, hi);
     for (gid_t g = lo; g < hi; ++g) {
-      const index_t i = ord.at(g);
+      const index_t i = by_key(g);
       Vec3 force, torque;
       // Its partners before it, in order: those before lo are the earlier ranges'.
       for (slot_t k = offset(i); k < owned(i); ++k) {
         const index_t j = idx(k);
-        if (ord.key(j) >= lo) break;
+        if (okey(j) >= lo) break;
         const slot_t m = link(k);
         PairForce pf;
         const bool touch = pair(pair.law.side(j), i, m, pf);
@@ -342,8 +340,8 @@ template <bool Sync, bool Advance>
 struct ScatterOwn {
   RowPair<Sync, Advance> pair;
   SlotView offset, owned, shift;
-  IndexView idx;
-  ScatterOrder ord;
+  IndexView idx, by_key;
+  GidView okey;
   PairBuffer::SharedView rec;
   Vec3View f, t;
   index_t chunks, n;
@@ -354,18 +352,18 @@ struct ScatterOwn {
   bool reverse;
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t c0) const {
-    const index_t c = reverse ? chunks - 1 - c0 : c0;
-    const gid_t lo = chunk_lo(c, chunks, n), hi = chunk_lo(c + 1, chunks, n);
+    gid_t lo, hi;
+    chunk_keys(c0, chunks, n, reverse, lo, hi);
     const PairLaw& law = pair.law;
     for (gid_t g = lo; g < hi; ++g) {
-      const index_t i = ord.at(g);
+      const index_t i = by_key(g);
       const Side a = law.side(i);
       Vec3 force = load(f, i), torque = load(t, i);  // the pairs of the owners before it, summed already
       const slot_t row = shift(i);
       for (slot_t k = owned(i); k < offset(i + 1); ++k) {
         const index_t j = idx(k);
         const slot_t m = k + row;
-        if (ord.key(j) >= hi) {  // a later range's partner: ScatterHalo evaluated the pair
+        if (okey(j) >= hi) {  // a later range's partner: ScatterHalo evaluated the pair
           force += row3(rec, m, PairBuffer::kForce);
           torque += row3(pair.own, m, PairBuffer::kTorqueI);
           continue;
@@ -394,13 +392,12 @@ void scatter_forces(const RowPair<Sync, Advance>& pair, const ParticleState& sta
                     const PairBuffer& pairs, const ControlView& control, bool kick) {
   const index_t n = state.size();
   const index_t chunks = pairs.chunks < n ? pairs.chunks : (n > 0 ? n : 1);
-  const ScatterOrder ord{state.okey, pairs.by_key};
   Kokkos::parallel_for("segforce::compute_forces::halo", Kokkos::RangePolicy<ExecSpace>(0, chunks),
-                       ScatterHalo<Sync, Advance>{pair, list.offset, list.owned, list.link, list.idx, ord,
-                                                  pairs.shared, state.f, state.t, chunks, n, pairs.reverse});
+                       ScatterHalo<Sync, Advance>{pair, list.offset, list.owned, list.link, list.idx, pairs.by_key,
+                                                  state.okey, pairs.shared, state.f, state.t, chunks, n, pairs.reverse});
   Kokkos::parallel_for("segforce::compute_forces::scatter", Kokkos::RangePolicy<ExecSpace>(0, chunks),
-                       ScatterOwn<Sync, Advance>{pair, list.offset, list.owned, list.row_shift, list.idx, ord,
-                                                 pairs.shared, state.f, state.t, chunks, n, state.flags,
+                       ScatterOwn<Sync, Advance>{pair, list.offset, list.owned, list.row_shift, list.idx, pairs.by_key,
+                                                 state.okey, pairs.shared, state.f, state.t, chunks, n, state.flags,
                                                  control, state.inertia, kick, pairs.reverse});
 }
 

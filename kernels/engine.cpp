@@ -167,7 +167,12 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   bins_.large_idx = IndexView("segforce::CellBins::large_idx", 0);
   bins_.x_build = Vec3View("segforce::CellBins::x_build", n);
   index_of_gid_ = IndexView("segforce::Engine::index_of_gid", n);
-  if (scatter()) index_of_key_ = IndexView("segforce::Engine::index_of_key", n);
+  if (scatter()) {  // the scatter pass's map and ranges, for the engine's life
+    index_of_key_ = IndexView("segforce::Engine::index_of_key", n);
+    pairs_.by_key = index_of_key_;
+    pairs_.chunks = config_.scatter_chunks > 0 ? config_.scatter_chunks : ExecSpace().concurrency();
+    pairs_.reverse = config_.scatter_reverse;
+  }
 
   {
     auto x = Kokkos::create_mirror_view(state_.x);
@@ -227,7 +232,6 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
       SystemGeometry g = geom_host_[s];
       g.cell_size = 2.0 * r_bin[s] + 0.2 * medians[s];
       for (int a = 0; a < 3; ++a) g.ncell[a] = std::max(1, static_cast<int>(g.len[a] / g.cell_size));
-      g.cell_begin = 0;
       keys.clear();
       for (index_t k = g.begin; k < g.end; ++k) {
         int c[3];
@@ -278,12 +282,7 @@ void Engine::rebuild() {
   }
   if (sliced()) rows_.build(state_, geom_, list_);
   map_gids(state_.gid, index_of_gid_, state_.size());
-  if (scatter()) {
-    map_gids(state_.okey, index_of_key_, state_.size());
-    pairs_.by_key = index_of_key_;
-    pairs_.chunks = config_.scatter_chunks > 0 ? config_.scatter_chunks : ExecSpace().concurrency();
-    pairs_.reverse = config_.scatter_reverse;
-  }
+  if (scatter()) map_gids(state_.okey, index_of_key_, state_.size());
   reset_frames();
   ++rebuilds_;
   Kokkos::Profiling::popRegion();

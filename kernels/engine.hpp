@@ -173,9 +173,6 @@ class Engine {
   bool scatter() const { return scheme_ == ForceScheme::scatter; }
   // The schemes that keep a row per pair (PairBuffer): pair-once and scatter.
   bool pair_rows() const { return pair_once() || scatter(); }
-  // The index of each order key (ParticleState::okey), current after every rebuild; the scatter
-  // scheme's map, empty with the other schemes.
-  const IndexView& index_of_key() const { return index_of_key_; }
   const IndexView& index_of_gid() const { return index_of_gid_; }
   index_t nsystems() const { return static_cast<index_t>(geom_host_.size()); }
   const SystemGeometry& geometry(index_t s) const { return geom_host_[s]; }
@@ -218,7 +215,8 @@ class Engine {
   // sync_springs() makes it so (every reader of list_.xi calls it first).
   mutable bool springs_in_slots_ = true;
   void sync_springs() const;
-  IndexView index_of_gid_, index_of_key_;
+  IndexView index_of_gid_;
+  IndexView index_of_key_;  // scatter only: the index of each order key, current after every rebuild
   ReductionPlan all_plan_, rigid_plan_, frozen_plan_, tether_plan_;
   DriftFrameView frames_;  // per system; shift[frame_read_] is the wall's displacement so far
   int frame_read_ = 0;
