@@ -305,8 +305,7 @@ template <bool Sync, bool Advance>
 struct ScatterHalo {
   RowPair<Sync, Advance> pair;
   SlotView offset, owned, link;
-  IndexView idx, by_key;  // by_key: the particle of each order key
-  GidView okey;
+  IndexView idx, key, by_key;  // key: NeighborList::key; by_key: the particle of each order key
   PairBuffer::SharedView out;
   Vec3View f, t;
   index_t chunks, n;
@@ -320,8 +319,8 @@ struct ScatterHalo {
       Vec3 force, torque;
       // Its partners before it, in order: those before lo are the earlier ranges'.
       for (slot_t k = offset(i); k < owned(i); ++k) {
+        if (key(k) >= lo) break;
         const index_t j = idx(k);
-        if (okey(j) >= lo) break;
         const slot_t m = link(k);
         PairForce pf;
         const bool touch = pair(pair.law.side(j), i, m, pf);
@@ -340,8 +339,7 @@ template <bool Sync, bool Advance>
 struct ScatterOwn {
   RowPair<Sync, Advance> pair;
   SlotView offset, owned, shift;
-  IndexView idx, by_key;
-  GidView okey;
+  IndexView idx, key, by_key;
   PairBuffer::SharedView rec;
   Vec3View f, t;
   index_t chunks, n;
@@ -363,7 +361,7 @@ struct ScatterOwn {
       for (slot_t k = owned(i); k < offset(i + 1); ++k) {
         const index_t j = idx(k);
         const slot_t m = k + row;
-        if (okey(j) >= hi) {  // a later range's partner: ScatterHalo evaluated the pair
+        if (key(k) >= hi) {  // a later range's partner: ScatterHalo evaluated the pair
           force += row3(rec, m, PairBuffer::kForce);
           torque += row3(pair.own, m, PairBuffer::kTorqueI);
           continue;
@@ -393,11 +391,11 @@ void scatter_forces(const RowPair<Sync, Advance>& pair, const ParticleState& sta
   const index_t n = state.size();
   const index_t chunks = pairs.chunks < n ? pairs.chunks : (n > 0 ? n : 1);
   Kokkos::parallel_for("segforce::compute_forces::halo", Kokkos::RangePolicy<ExecSpace>(0, chunks),
-                       ScatterHalo<Sync, Advance>{pair, list.offset, list.owned, list.link, list.idx, pairs.by_key,
-                                                  state.okey, pairs.shared, state.f, state.t, chunks, n, pairs.reverse});
+                       ScatterHalo<Sync, Advance>{pair, list.offset, list.owned, list.link, list.idx, list.key,
+                                                  pairs.by_key, pairs.shared, state.f, state.t, chunks, n, pairs.reverse});
   Kokkos::parallel_for("segforce::compute_forces::scatter", Kokkos::RangePolicy<ExecSpace>(0, chunks),
-                       ScatterOwn<Sync, Advance>{pair, list.offset, list.owned, list.row_shift, list.idx, pairs.by_key,
-                                                 state.okey, pairs.shared, state.f, state.t, chunks, n, state.flags,
+                       ScatterOwn<Sync, Advance>{pair, list.offset, list.owned, list.row_shift, list.idx, list.key,
+                                                 pairs.by_key, pairs.shared, state.f, state.t, chunks, n, state.flags,
                                                  control, state.inertia, kick, pairs.reverse});
 }
 

@@ -274,7 +274,7 @@ void Engine::rebuild() {
   sync_springs();  // the carry-over reads the old list's slots
   sort_by_cell(state_, scratch_, bins_, geom_, nsystems());
   std::swap(list_, old_list_);
-  build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, scratch_.okey, list_);
+  build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, list_);
   if (pair_rows()) {
     build_pair_links(state_, list_);
     pairs_.reserve((static_cast<slot_t>(list_.idx.extent(0)) + 1) / 2);  // a row per pair
@@ -413,8 +413,14 @@ std::vector<Vec3> Engine::wall_force(Mobility which) const {
   const ReductionPlan& plan = which == RIGID ? rigid_plan_ : (which == FROZEN ? frozen_plan_ : all_plan_);
   auto r = reduce_systems<3>(plan, index_of_gid_, {Op::Sum, Op::Sum, Op::Sum},
                              KOKKOS_LAMBDA(index_t i, double(&acc)[3]) {
-                               if (mobility(i) != want) return;
-                               for (int a = 0; a < 3; ++a) acc[a] += f(i, a);
+                               // Branch-free, so that the loads of several particles can be in
+                               // flight (sum_chunk); a sum that starts at +0.0 never becomes
+                               // -0.0, so adding +0.0 for another mobility leaves its bits.
+                               const bool on = mobility(i) == want;
+                               for (int a = 0; a < 3; ++a) {
+                                 const double fa = f(i, a);
+                                 acc[a] += on ? fa : 0.0;
+                               }
                              });
   std::vector<Vec3> out;
   for (auto& v : r) out.emplace_back(v[0], v[1], v[2]);
@@ -426,9 +432,12 @@ std::vector<Vec3> Engine::tethered_position() const {
   auto flags = state_.flags;
   auto r = reduce_systems<4>(tether_plan_, index_of_gid_, {Op::Sum, Op::Sum, Op::Sum, Op::Sum},
                              KOKKOS_LAMBDA(index_t i, double(&acc)[4]) {
-                               if (!(flags(i) & FLAG_TETHERED)) return;
-                               for (int a = 0; a < 3; ++a) acc[a] += x(i, a);
-                               acc[3] += 1;
+                               const bool on = (flags(i) & FLAG_TETHERED) != 0;  // branch-free: as wall_force
+                               for (int a = 0; a < 3; ++a) {
+                                 const double xa = x(i, a);
+                                 acc[a] += on ? xa : 0.0;
+                               }
+                               acc[3] += on ? 1.0 : 0.0;
                              });
   std::vector<Vec3> out;
   const double nan = std::numeric_limits<double>::quiet_NaN();
@@ -688,11 +697,13 @@ void Engine::restore(const EngineState& st) {
   NeighborList saved;
   saved.offset = SlotView("segforce::NeighborList::offset", n + 1);
   saved.idx = IndexView("segforce::NeighborList::idx", pairs);
+  saved.key = IndexView("segforce::NeighborList::key", pairs);
   saved.xi = Vec3View("segforce::NeighborList::xi", pairs);
   saved.slots = static_cast<slot_t>(pairs);
   {
     auto off = Kokkos::create_mirror_view(saved.offset);
     auto idx = Kokkos::create_mirror_view(saved.idx);
+    auto key = Kokkos::create_mirror_view(saved.key);
     auto xi = Kokkos::create_mirror_view(saved.xi);
     for (index_t g = 0; g <= n; ++g) off(g) = 0;
     for (std::size_t p = 0; p < pairs; ++p) ++off(st.spring_pairs[2 * p] + 1);
@@ -706,10 +717,12 @@ void Engine::restore(const EngineState& st) {
     for (std::size_t q = 0; q < pairs; ++q) {
       const std::size_t p = order[q];
       idx(q) = static_cast<index_t>(st.spring_pairs[2 * p + 1]);
+      key(q) = static_cast<index_t>(okey[st.spring_pairs[2 * p + 1]]);
       for (int a = 0; a < 3; ++a) xi(q, a) = st.springs[3 * p + a];
     }
     Kokkos::deep_copy(saved.offset, off);
     Kokkos::deep_copy(saved.idx, idx);
+    Kokkos::deep_copy(saved.key, key);
     Kokkos::deep_copy(saved.xi, xi);
   }
   // 3. The rebuild of the interrupted run, redone: the sort by the cells of the rebuild positions
@@ -755,11 +768,11 @@ std::size_t Engine::device_bytes() const {
            bytes(p.okey);
   };
   auto list_bytes = [&](const NeighborList& l) {
-    return bytes(l.offset) + bytes(l.idx) + bytes(l.xi) + bytes(l.link) + bytes(l.owned) + bytes(l.row_shift);
+    return bytes(l.offset) + bytes(l.idx) + bytes(l.key) + bytes(l.xi) + bytes(l.link) + bytes(l.owned) + bytes(l.row_shift);
   };
   return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() + rows_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
-         bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) + bytes(bins_.rows) +
+         bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) + bytes(bins_.rows) + bytes(bins_.row_keys) +
          bytes(index_of_gid_) + bytes(index_of_key_) + bytes(frames_) + bytes(v_next_) + bytes(w_next_) + bytes(drift_scratch_);
 }
 

@@ -282,7 +282,7 @@ using ScratchCounter = Kokkos::View<slot_t*, ExecSpace::scratch_memory_space, Ko
 }  // namespace
 
 void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
-                         double skin, const NeighborList& old_list, const GidView& old_okey, NeighborList& list) {
+                         double skin, const NeighborList& old_list, NeighborList& list) {
   const index_t n = state.size();
   CandidateScan scan{state.x, state.radius, state.system, geom, bins.cell_start, bins.large_prefix, bins.large_idx, skin};
   auto x = state.x;
@@ -306,9 +306,12 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
   auto longest = bins.longest;
   for (;;) {
     const slot_t cap = bins.row_cap;
-    if (static_cast<index_t>(bins.rows.extent(0)) != n || static_cast<slot_t>(bins.rows.extent(1)) < cap)
+    if (static_cast<index_t>(bins.rows.extent(0)) != n || static_cast<slot_t>(bins.rows.extent(1)) < cap) {
       bins.rows = CellBins::RowView(Kokkos::ViewAllocateWithoutInitializing("segforce::CellBins::rows"), n, cap);
+      bins.row_keys = CellBins::RowView(Kokkos::ViewAllocateWithoutInitializing("segforce::CellBins::row_keys"), n, cap);
+    }
     auto rows = bins.rows;
+    auto row_keys = bins.row_keys;
     Kokkos::parallel_for(
         "segforce::build_neighbor_list::search", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
           const SystemGeometry& g = geom(sys(i));
@@ -321,13 +324,15 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
             const double cut = ri + radius(j) + skin;
             if (!(norm2(image(xi - load(x, j))) < cut * cut)) return;
             if (len < cap) {  // insertion into the ordered row
-              const gid_t key = okey(j);
+              const index_t key = static_cast<index_t>(okey(j));
               slot_t m = len - 1;
-              while (m >= 0 && okey(rows(i, m)) > key) {
+              while (m >= 0 && row_keys(i, m) > key) {
                 rows(i, m + 1) = rows(i, m);
+                row_keys(i, m + 1) = row_keys(i, m);
                 --m;
               }
               rows(i, m + 1) = j;
+              row_keys(i, m + 1) = key;
             }
             ++len;
           });
@@ -364,17 +369,21 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
   if (static_cast<slot_t>(list.idx.extent(0)) < total) {
     const slot_t cap = total + total / 5 + 16;  // headroom: fewer reallocations as the bed compacts
     list.idx = IndexView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::idx"), cap);
+    list.key = IndexView(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::key"), cap);
     list.xi = Vec3View(Kokkos::ViewAllocateWithoutInitializing("segforce::NeighborList::xi"), cap);
   }
   auto idx = list.idx;
+  auto key = list.key;
   auto hist = list.xi;
   auto order = bins.order;
   auto old_offset = old_list.offset;
-  auto old_idx = old_list.idx;
+  auto old_key = old_list.key;
   auto old_hist = old_list.xi;
-  const bool have_old = old_list.offset.extent(0) == static_cast<std::size_t>(n + 1) && old_okey.extent(0) == static_cast<std::size_t>(n);
+  const bool have_old = old_list.offset.extent(0) == static_cast<std::size_t>(n + 1) &&
+                        static_cast<slot_t>(old_list.key.extent(0)) >= old_list.slots;
 
   auto rows = bins.rows;
+  auto row_keys = bins.row_keys;
   // 2. The rows into the list, with the springs of the pairs that persist.
   Kokkos::parallel_for(
       "segforce::build_neighbor_list::fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(index_t i) {
@@ -382,14 +391,17 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
         if (radius(i) > g.r_large) return;  // fill_large
         const slot_t b = offset(i);
         const slot_t e = offset(i + 1);
-        for (slot_t s = b; s < e; ++s) idx(s) = rows(i, s - b);
+        for (slot_t s = b; s < e; ++s) {
+          idx(s) = rows(i, s - b);
+          key(s) = row_keys(i, s - b);
+        }
         // Carry the springs of persisting pairs: both rows are in order-key order, so one merge walk.
         slot_t k = have_old ? old_offset(order(i)) : 0;
         const slot_t ke = have_old ? old_offset(order(i) + 1) : 0;
         for (slot_t s = b; s < e; ++s) {
-          const gid_t want = okey(idx(s));
-          while (k < ke && old_okey(old_idx(k)) < want) ++k;
-          if (k < ke && old_okey(old_idx(k)) == want) {
+          const index_t want = key(s);
+          while (k < ke && old_key(k) < want) ++k;
+          if (k < ke && old_key(k) == want) {
             for (int a = 0; a < 3; ++a) hist(s, a) = old_hist(k, a);
           } else {
             for (int a = 0; a < 3; ++a) hist(s, a) = 0.0;
@@ -419,23 +431,24 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
           });
           team.team_barrier();
           Kokkos::parallel_for(Kokkos::TeamThreadRange(team, len), [&](slot_t s) {
-            const double key = hist(b + s, 1);
+            const double k_s = hist(b + s, 1);
             slot_t rank = 0;
-            for (slot_t u = 0; u < len; ++u) rank += hist(b + u, 1) < key ? 1 : 0;
+            for (slot_t u = 0; u < len; ++u) rank += hist(b + u, 1) < k_s ? 1 : 0;
             idx(b + rank) = static_cast<index_t>(hist(b + s, 0));
+            key(b + rank) = static_cast<index_t>(k_s);
           });
           team.team_barrier();
           const slot_t k0 = have_old ? old_offset(order(i)) : 0;
           const slot_t k1 = have_old ? old_offset(order(i) + 1) : 0;
           Kokkos::parallel_for(Kokkos::TeamThreadRange(team, len), [&](slot_t s) {
-            const gid_t want = okey(idx(b + s));
+            const index_t want = key(b + s);
             slot_t lo = k0, hi = k1;
             while (lo < hi) {
               const slot_t mid = lo + (hi - lo) / 2;
-              if (old_okey(old_idx(mid)) < want) lo = mid + 1;
+              if (old_key(mid) < want) lo = mid + 1;
               else hi = mid;
             }
-            const bool found = lo < k1 && old_okey(old_idx(lo)) == want;
+            const bool found = lo < k1 && old_key(lo) == want;
             for (int a = 0; a < 3; ++a) hist(b + s, a) = found ? old_hist(lo, a) : 0.0;
           });
         });
@@ -456,14 +469,15 @@ void build_pair_links(const ParticleState& state, NeighborList& list) {
   auto owned = list.owned;
   auto shift = list.row_shift;
   auto okey = state.okey;  // the rows' order (ParticleState::okey)
+  auto key = list.key;     // the partners' keys
   // 1. Each particle's first owned slot, and its rows: an exclusive prefix sum of the owned
   // counts, so that the rows of all pairs are dense in particle order.
   Kokkos::parallel_scan(
       "segforce::build_pair_links::rows", Kokkos::RangePolicy<ExecSpace>(0, n),
       KOKKOS_LAMBDA(index_t i, slot_t & row, bool final) {
-        const gid_t key = okey(i);
+        const index_t own = static_cast<index_t>(okey(i));
         slot_t first_owned = offset(i + 1);
-        for (slot_t k = offset(i + 1) - 1; k >= offset(i) && okey(idx(k)) > key; --k) first_owned = k;
+        for (slot_t k = offset(i + 1) - 1; k >= offset(i) && key(k) > own; --k) first_owned = k;
         if (final) {
           owned(i) = first_owned;
           shift(i) = row - first_owned;
@@ -476,14 +490,14 @@ void build_pair_links(const ParticleState& state, NeighborList& list) {
   Kokkos::parallel_reduce(
       "segforce::build_pair_links", Kokkos::RangePolicy<ExecSpace>(0, n),
       KOKKOS_LAMBDA(index_t i, index_t & bad) {
-        const gid_t key = okey(i);
+        const index_t own = static_cast<index_t>(okey(i));
         const slot_t split = owned(i);
         for (slot_t k = offset(i); k < offset(i + 1); ++k) {
           const index_t j = idx(k);
           slot_t lo = offset(j), hi = offset(j + 1);
           while (lo < hi) {
             const slot_t mid = lo + (hi - lo) / 2;
-            if (okey(idx(mid)) < key) lo = mid + 1;
+            if (key(mid) < own) lo = mid + 1;
             else hi = mid;
           }
           if (lo < offset(j + 1) && idx(lo) == i) {

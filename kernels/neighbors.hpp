@@ -21,6 +21,10 @@ namespace segforce {
 struct NeighborList {
   SlotView offset;  // size N+1: slots of particle i are [offset(i), offset(i+1))
   IndexView idx;    // partner index per slot
+  // Partner's order key per slot (ParticleState::okey, the rows' sort key; keys are below the
+  // particle count, so they fit an index_t): what the carry-over, the pair links and the scatter
+  // scheme compare, read beside idx instead of looked up through it.
+  IndexView key;
   Vec3View xi;      // tangential spring per slot (this side's copy), m
   // The pair-once scheme's rows (filled by build_pair_links; empty when the engine does not
   // need them). A particle owns the pairs whose partner has a higher order key, its slots
@@ -52,6 +56,7 @@ struct CellBins {
   // just below r_large, a large skin) costs n x row_cap x 4 bytes for the engine's life.
   using RowView = Kokkos::View<index_t**, MemSpace>;
   RowView rows;
+  RowView row_keys;  // the partners' order keys beside rows (the insertion compares these)
   slot_t row_cap = 0;
   Kokkos::View<slot_t, MemSpace> longest;  // the longest bed row of a search whose rows did not fit (0: all did)
   index_t ncells = 0;
@@ -80,11 +85,12 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
 
 // Builds `list` (entries in ascending partner order key) from the sorted state and bins, and
 // carries each persisting pair's spring over from `old_list`, whose particle i is now at the
-// position p with bins.order(p) == i. `old_okey` is the order-key array in the old order.
+// position p with bins.order(p) == i (its rows' keys, NeighborList::key, are what the carry-over
+// walks).
 // A bed particle's candidates are searched once: its partners go in key order into a scratch row
 // of bins.row_cap slots (grown, and the search redone, when a row is longer), then into the list.
 void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
-                         double skin, const NeighborList& old_list, const GidView& old_okey, NeighborList& list);
+                         double skin, const NeighborList& old_list, NeighborList& list);
 
 // Fills list.owned, list.row_shift and list.link (a particle owns the pairs whose partner has the
 // higher order key; every list is symmetric: j lists i whenever i

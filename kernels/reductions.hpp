@@ -65,11 +65,21 @@ struct ChunkTree {
   F f;
 
   KOKKOS_INLINE_FUNCTION double identity(int a) const { return is_max[a] ? -1.0e300 : 0.0; }
-  // Chunk c: its gids in order, one after the other.
+  // Chunk c: its gids in order, one after the other. The indices of kAhead gids are read before
+  // any of them is folded in, so that a GPU thread has that many particles' loads in flight
+  // instead of one dependent pair of loads at a time (the fold order is the same: the same bits).
+  static constexpr int kAhead = 8;
   KOKKOS_INLINE_FUNCTION void sum_chunk(index_t c) const {
     double acc[NV];
     for (int a = 0; a < NV; ++a) acc[a] = identity(a);
-    for (gid_t g = cb(c); g < ce(c); ++g) f(index_of_gid(g), acc);
+    gid_t g = cb(c);
+    const gid_t e = ce(c);
+    for (; g + kAhead <= e; g += kAhead) {
+      index_t ii[kAhead];
+      for (int k = 0; k < kAhead; ++k) ii[k] = index_of_gid(g + k);
+      for (int k = 0; k < kAhead; ++k) f(ii[k], acc);
+    }
+    for (; g < e; ++g) f(index_of_gid(g), acc);
     for (int a = 0; a < NV; ++a) chunk(c, a) = acc[a];
   }
   // The tree level of `stride` at chunk c of the system whose chunks are [c0, c1).

@@ -797,7 +797,9 @@ void stop_forward_and_resume(const std::string& name, const std::vector<std::str
   ASSERT_TRUE(WIFEXITED(status)) << out;
   EXPECT_EQ(WEXITSTATUS(status), 5) << out;  // kExitInterrupted
   EXPECT_NE(out.find("forwarded to 2 running workers"), std::string::npos) << out;
-  EXPECT_NE(out.find("worker 1/2: stopped (exit 5)"), std::string::npos) << out;
+  // A device build names each worker's device (all on device 0 here); the CPU backend has none.
+  const std::string worker1 = segforce::host_backend() ? "worker 1/2" : "worker 1/2 (device 0)";
+  EXPECT_NE(out.find(worker1 + ": stopped (exit 5)"), std::string::npos) << out;
   EXPECT_NE(out.find("resume with: segforce campaign " + file + joined + "\n"), std::string::npos) << out;
   EXPECT_NE(read_text(dir / "table.shard-2-of-2.log").find("stopped by signal 15"), std::string::npos);
   std::string again;

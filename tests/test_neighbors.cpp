@@ -70,6 +70,7 @@ struct HostList {
   std::vector<std::vector<gid_t>> partners;
   std::vector<std::vector<Vec3>> springs;
   std::vector<std::vector<gid_t>> keys;
+  std::size_t stale_keys = 0;  // slots whose NeighborList::key is not the partner's order key
 };
 
 HostList host_list(const Engine& e) {
@@ -79,6 +80,7 @@ HostList host_list(const Engine& e) {
   auto xi = Kokkos::create_mirror_view_and_copy(HostSpace(), l.xi);
   auto gid = Kokkos::create_mirror_view_and_copy(HostSpace(), e.state().gid);
   auto okey = Kokkos::create_mirror_view_and_copy(HostSpace(), e.state().okey);
+  auto key = Kokkos::create_mirror_view_and_copy(HostSpace(), l.key);
   const index_t n = e.state().size();
   HostList h;
   h.partners.resize(n);
@@ -90,6 +92,7 @@ HostList host_list(const Engine& e) {
     for (slot_t k = off(i); k < off(i + 1); ++k) {
       row.emplace_back(gid(idx(k)), Vec3(xi(k, 0), xi(k, 1), xi(k, 2)));
       h.keys[gid(i)].push_back(okey(idx(k)));
+      if (static_cast<gid_t>(key(k)) != okey(idx(k))) ++h.stale_keys;
     }
     std::sort(row.begin(), row.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     for (const auto& [j, spring] : row) {
@@ -144,6 +147,7 @@ void check_structure(const Engine& e, const HostList& l, const char* when) {
       ASSERT_EQ(system_of(e, gid(i)), s) << when << ": gid " << gid(i) << " left its system's range";
       ASSERT_EQ(map(gid(i)), i) << when;
     }
+  ASSERT_EQ(l.stale_keys, 0u) << when << ": slots whose key is not their partner's order key";
   for (std::size_t g = 0; g < l.partners.size(); ++g) {
     const auto& p = l.partners[g];
     const auto& keys = l.keys[g];
