@@ -70,6 +70,7 @@ TEST(CaseFile, NonFiniteAndOutOfRangeValues) {
   EXPECT_NE(error_of("[material]\nrestitution = 0\n").find("material.restitution"), std::string::npos);
   EXPECT_NE(error_of("[bed]\nseed = 1.5\n").find("bed.seed"), std::string::npos);
   EXPECT_NE(error_of("[bed]\nlength = 2\n").find("bed.length"), std::string::npos);
+  EXPECT_NE(error_of("[run]\nload_samples = 0\n").find("run.load_samples"), std::string::npos);
 }
 
 TEST(Output, UnwritableFolderGivesClearError) {
@@ -108,19 +109,20 @@ TEST(Output, UncommittedFileIsNotLeftUnderTheFinalName) {
 // weight (static equilibrium: the only other forces are gravity and contacts with the floor),
 // and the bulk packing fraction must lie in the range of random packings of frictional spheres
 // (0.55 random loose .. 0.64 random close; Onoda & Liniger 1990, Scott & Kilgour 1969).
-// The floor's load is read at the instant the bed counts as settled, so the bed must be still
-// enough for the 1 % check: at the default run.ke_stop (1e-6 m g d per sphere) what is left of
-// its vibration moved the instantaneous load by 1.2 % in one realisation; 1e-8 is asked for.
+// The floor's load is its mean over the last run.load_samples samples (default 10, 0.1 s): at
+// the default run.ke_stop (1e-6 m g d per sphere) what is left of the bed's vibration moved the
+// load read at one instant by 1.2 % in one realisation, which a 1 % check of one instant missed.
 TEST(SettleJob, BedComesToRestOnTheFloor) {
   namespace fs = std::filesystem;
   CaseReader r = CaseReader::from_string(
-      "[run]\nduration = 1.0\nke_stop = 1e-8\nprogress = false\n[bed]\nlength = 6\nwidth = 6\nheight = 6\nseed = 3\n", "small.toml");
+      "[run]\nduration = 1.0\nprogress = false\n[bed]\nlength = 6\nwidth = 6\nheight = 6\nseed = 3\n", "small.toml");
   auto c = segforce::read_settle_case(r);
   c.output = (fs::temp_directory_path() / "segforce_settle_test.h5").string();
   fs::remove(c.output);
   const auto res = segforce::run_settle(c, "");
   EXPECT_TRUE(res.settled);
   EXPECT_NEAR(res.floor_load_ratio, 1.0, 0.01);
+  EXPECT_EQ(res.floor_load_samples, 10);  // the default window, within the run
   EXPECT_GT(res.packing_fraction, 0.55);
   EXPECT_LT(res.packing_fraction, 0.64);
   EXPECT_GT(res.contacts_per_particle, 3.5);

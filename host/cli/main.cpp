@@ -188,7 +188,7 @@ int main(int argc, char** argv) {
                   r.steps * static_cast<double>(r.particles) / r.wall_s);
       std::printf("  bulk packing fraction   %.4f\n", r.packing_fraction);
       std::printf("  contacts per particle   %.3f\n", r.contacts_per_particle);
-      std::printf("  floor load / weight     %.4f\n", r.floor_load_ratio);
+      std::printf("  floor load / weight     %.4f (mean of the last %ld samples)\n", r.floor_load_ratio, r.floor_load_samples);
       std::printf("  bed height              %.2f d\n", r.bed_height / c.bed.d);
       std::printf("result written to %s\n", c.output.c_str());
     }

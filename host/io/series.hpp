@@ -21,6 +21,12 @@ class SeriesSet {
       if (s.path == path) return s.values.push_back(value);
     throw std::out_of_range("SeriesSet: no series " + path);
   }
+  // The values of the series with that path (std::out_of_range for a path not declared).
+  const std::vector<double>& values(const std::string& path) const {
+    for (const auto& s : series_)
+      if (s.path == path) return s.values;
+    throw std::out_of_range("SeriesSet: no series " + path);
+  }
   void write(H5Output& out) const {
     for (const auto& s : series_) out.dataset(s.path, s.values, 1, s.unit);
   }

@@ -32,6 +32,7 @@ SettleCase read_settle_case(CaseReader& r) {
   c.duration = r.number("run", "duration", 1.0, "s", Range::open_closed(0, 1e5));
   c.sample_interval = r.number("run", "sample_interval", 0.01, "s", Range::open_closed(0, 1e5));
   c.ke_stop = r.number("run", "ke_stop", 1e-6, "m g d", Range::nonnegative());
+  c.load_samples = r.integer("run", "load_samples", 10, 1, 100000);
   c.progress = r.boolean("run", "progress", true);
   c.bed.d = r.number("bed", "d", 0.005, "m", Range::open_closed(0, 10));
   c.bed.polydispersity = r.number("bed", "polydispersity", 0.1, "", {0, 0.5, false, true});
@@ -75,7 +76,8 @@ struct SettleProgress {
                     {"/timeseries/kinetic_energy", "J"},
                     {"/timeseries/elastic_energy", "J"},
                     {"/timeseries/contacts", ""},
-                    {"/timeseries/max_overlap_ratio", ""}}};
+                    {"/timeseries/max_overlap_ratio", ""},
+                    {"/timeseries/floor_load", "N"}}};
 
   template <class A>
   void fields(A& a) {
@@ -161,6 +163,7 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
       p.series.append("/timeseries/elastic_energy", g.elastic);
       p.series.append("/timeseries/contacts", g.contacts);
       p.series.append("/timeseries/max_overlap_ratio", g.max_overlap_ratio);
+      p.series.append("/timeseries/floor_load", -engine.wall_force(FROZEN)[0].z);  // the bed pushes the floor down
       progress.update(engine.time(), engine.step_count() - first_step);
       if (engine.time() > 0.1 && p.kinetic_per_particle_mgd < c.ke_stop) {
         p.settled = true;
@@ -179,16 +182,14 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
 
   // Final state on the host: floor load, bed height and bulk packing fraction.
   auto h_x = Kokkos::create_mirror_view_and_copy(HostSpace(), engine.state().x);
-  auto h_f = Kokkos::create_mirror_view_and_copy(HostSpace(), engine.state().f);
   auto h_r = Kokkos::create_mirror_view_and_copy(HostSpace(), engine.state().radius);
   auto h_m = Kokkos::create_mirror_view_and_copy(HostSpace(), engine.state().mass);
   auto h_mob = Kokkos::create_mirror_view_and_copy(HostSpace(), engine.state().mobility);
-  double floor_fz = 0, weight = 0;
+  double weight = 0;
   std::vector<double> z_mobile;
   std::vector<double> snapshot;
   for (index_t i = 0; i < engine.state().size(); ++i) {
-    if (h_mob(i) == FROZEN) floor_fz += h_f(i, 2);
-    else {
+    if (h_mob(i) != FROZEN) {
       weight += h_m(i) * c.g;
       z_mobile.push_back(h_x(i, 2));
     }
@@ -206,7 +207,15 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
       if (h_mob(i) == MOBILE && h_x(i, 2) > z0 && h_x(i, 2) < z1) vol += 4.0 / 3.0 * M_PI * std::pow(h_r(i), 3);
     res.packing_fraction = vol / (c.bed.length * c.bed.width * (z1 - z0));
   }
-  res.floor_load_ratio = -floor_fz / weight;  // the bed pushes the floor down
+  // The floor's load averaged over the last samples: a bed that still vibrates a little loads the
+  // floor by its weight on average (the bed's momentum changes by the integral of load - weight),
+  // not at every instant.
+  const std::vector<double>& load = p.series.values("/timeseries/floor_load");
+  const std::size_t nload = std::min<std::size_t>(load.size(), static_cast<std::size_t>(c.load_samples));
+  double load_sum = 0;
+  for (std::size_t k = load.size() - nload; k < load.size(); ++k) load_sum += load[k];
+  res.floor_load_samples = static_cast<long>(nload);
+  res.floor_load_ratio = nload > 0 ? load_sum / static_cast<double>(nload) / weight : 0.0;
 
   out.dataset("/particles/x_y_z_radius", snapshot, 4, "m");
   out.attr("/results", "settled", res.settled ? "yes" : "no (time limit)");
@@ -215,6 +224,7 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
   out.attr("/results", "packing_fraction_region", "centres 2 d above the floor to 2 d below the surface");
   out.attr("/results", "contacts_per_particle", res.contacts_per_particle);
   out.attr("/results", "floor_load_ratio", res.floor_load_ratio);
+  out.attr("/results", "floor_load_samples", static_cast<double>(res.floor_load_samples));
   out.attr("/results", "bed_height", res.bed_height, "m");
   p.series.write(out);
   files.finish(engine, p.step, engine.time(), save);

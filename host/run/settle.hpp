@@ -15,6 +15,7 @@ struct SettleCase {
   double duration = 1.0;          // s, simulated time limit
   double sample_interval = 0.01;  // s
   double ke_stop = 1e-6;          // stop when KE per particle < ke_stop x m g d
+  long load_samples = 10;         // the floor's load reported: its mean over the last this many samples
   BedGeometry bed;
   double length_d = 10, width_d = 10, height_d = 10;  // box in bed diameters (height: settled bed)
   long seed = 1;
@@ -45,7 +46,8 @@ struct SettleResult {
   double kinetic_per_particle_mgd = 0;
   double contacts_per_particle = 0;
   double packing_fraction = 0;    // bulk, 2 d above the floor to 2 d below the surface
-  double floor_load_ratio = 0;    // vertical force on the floor / bed weight
+  double floor_load_ratio = 0;    // vertical force on the floor / bed weight: the mean of the last samples
+  long floor_load_samples = 0;    // how many samples that mean took (SettleCase::load_samples, or fewer)
   double bed_height = 0;          // m, mean height of the top layer above the floor
   bool settled = false;
 };
