@@ -483,6 +483,47 @@ TEST(CampaignRun, MembersOfOtherBedDensitiesShareOneBatchAndGiveTheirOwnResults)
   expect_same_results(ta, tb, "one batch vs one by one");
 }
 
+// A batch that fails as a whole (here: CampaignOptions::test_fail_batches_over, as a batch too large
+// for the device would) is run again as two halves, cut between beds, and so on until the parts
+// run. Reference: the same campaign run as one batch, the same table bit for bit (but for the
+// batch bookkeeping); every member finished, none recorded as failed.
+TEST(CampaignRun, AFailingBatchIsHalvedUntilItsMembersRun) {
+  const auto text = [](const fs::path& dir) {
+    return "[campaign]\nname = \"halves\"\noutput = \"" + (dir / "table.h5").string() +
+           "\"\n[[sweep]]\nR = [2]\nR_rho = [1, 2]\nseed = [1, 2]\n" + std::string(kTinyBase);
+  };
+  const fs::path whole = fresh_dir("halves_whole"), parts = fresh_dir("halves_parts"), pairs = fresh_dir("halves_pairs");
+  const Campaign cw = write_and_read(whole, text(whole));
+  const Campaign cp = write_and_read(parts, text(parts));
+  const Campaign cq = write_and_read(pairs, text(pairs));
+  ASSERT_EQ(cw.members.size(), 4u);  // 2 beds (seeds) x 2 intruders
+  segforce::CampaignOptions o;
+  o.max_members = 16;
+  o.progress = false;
+  std::string log;
+  const segforce::CampaignRun w = run_logged(cw, o, log);
+  EXPECT_EQ(occurrences(log, "batch 1: 4 members on 2 beds"), 1u) << log;
+  EXPECT_EQ(occurrences(log, "stopped"), 0u) << log;
+  // Batches of more than one member fail: 4 -> 2 + 2 (one bed each) -> 1 + 1, twice.
+  o.test_fail_batches_over = 1;
+  const segforce::CampaignRun p = run_logged(cp, o, log);
+  EXPECT_EQ(p.ran, 4u) << log;
+  EXPECT_EQ(p.failed, 0u) << log;
+  EXPECT_EQ(occurrences(log, "its 4 unfinished members run again as batches of 2 and 2"), 1u) << log;
+  EXPECT_EQ(occurrences(log, "its 2 unfinished members run again as batches of 1 and 1"), 2u) << log;
+  EXPECT_EQ(occurrences(log, "phase B (intruders): 1 systems"), 4u) << log;
+  // Batches of more than three fail: 4 -> 2 + 2, which run.
+  o.test_fail_batches_over = 3;
+  const segforce::CampaignRun q = run_logged(cq, o, log);
+  EXPECT_EQ(q.ran, 4u) << log;
+  EXPECT_EQ(occurrences(log, "batch 1: 2 members on 1 bed"), 2u) << log;
+  EXPECT_EQ(occurrences(log, "phase B (intruders): 2 systems"), 2u) << log;
+  const ResultsTable tw = segforce::read_results_table(w.table_path);
+  ASSERT_EQ(tw.count(segforce::kMemberFinished), 4u);
+  expect_same_results(tw, segforce::read_results_table(p.table_path), "one batch vs halved to single members");
+  expect_same_results(tw, segforce::read_results_table(q.table_path), "one batch vs halved once");
+}
+
 // Interrupted with SIGKILL after its first member is written, a campaign run member by member
 // resumes: the finished member is read, not run again (its file is untouched), the others are run,
 // and a stale .part left by the interruption is replaced.

@@ -302,7 +302,9 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
 
   std::vector<bool> finished(c.members.size(), false);
   // Runs the members of one batch; on an error of the batch as a whole (not of one system) the
-  // unfinished members are run again one by one, so that one bad member cannot sink the others.
+  // unfinished members are run again as two batches of half the size, and so on: a batch too
+  // large for the device, or one member that sinks any batch it is in, is found in log2(members)
+  // rounds while the others stay batched. A member that fails alone is recorded as failed.
   std::function<void(const std::vector<std::size_t>&, std::size_t)> run_batch = [&](const std::vector<std::size_t>& ms,
                                                                                     std::size_t batch_no) {
     std::vector<std::size_t> bed_of;
@@ -324,6 +326,9 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
     Progress progress(t_end + static_cast<double>(groups.size() - 1) * t_a, particles, o.progress);
     long batch_particles = 0;
     try {
+      if (o.test_fail_batches_over > 0 && ms.size() > o.test_fail_batches_over)
+        throw std::runtime_error("test: a batch of more than " + std::to_string(o.test_fail_batches_over) +
+                                 " members (CampaignOptions::test_fail_batches_over)");
       std::vector<ShearedBed> beds(bed_cases.size());
       for (std::size_t g = 0; g < groups.size(); ++g) {
         const auto ta = std::chrono::steady_clock::now();
@@ -414,13 +419,38 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
       throw;  // SIGINT / SIGTERM: finished member files stay, the rest runs when the campaign is run again
     } catch (const std::exception& e) {
       progress.finish();
+      // The unfinished members, those of one bed next to each other (in bed order, stable).
+      std::vector<std::pair<std::size_t, std::size_t>> rest_beds;  // (bed, member)
+      for (std::size_t k = 0; k < ms.size(); ++k)
+        if (!finished[ms[k]]) rest_beds.emplace_back(bed_of[k], ms[k]);
+      std::stable_sort(rest_beds.begin(), rest_beds.end(),
+                       [](const auto& a, const auto& b) { return a.first < b.first; });
       std::vector<std::size_t> rest;
-      for (std::size_t mi : ms)
-        if (!finished[mi]) rest.push_back(mi);
-      if (ms.size() > 1) {
-        std::fprintf(o.log, "  batch %zu stopped (%s): its %zu unfinished members run one by one\n", batch_no, e.what(),
-                     rest.size());
-        for (std::size_t mi : rest) run_batch({mi}, batch_no);
+      for (const auto& bm : rest_beds) rest.push_back(bm.second);
+      if (ms.size() > 1 && !rest.empty()) {
+        // Cut at the bed boundary nearest the middle (a bed cut in two is sheared in both halves:
+        // the same bits), in the middle when all are on one bed.
+        std::size_t cut = rest.size() / 2;
+        std::size_t best = rest.size();
+        for (std::size_t q = 1; q < rest.size(); ++q) {
+          if (rest_beds[q].first == rest_beds[q - 1].first) continue;
+          const std::size_t off = q > rest.size() / 2 ? q - rest.size() / 2 : rest.size() / 2 - q;
+          if (off < best) {
+            best = off;
+            cut = q;
+          }
+        }
+        if (rest.size() == 1) cut = 1;
+        const std::vector<std::size_t> first(rest.begin(), rest.begin() + static_cast<std::ptrdiff_t>(cut));
+        const std::vector<std::size_t> second(rest.begin() + static_cast<std::ptrdiff_t>(cut), rest.end());
+        if (second.empty())
+          std::fprintf(o.log, "  batch %zu stopped (%s): its 1 unfinished member runs again alone\n", batch_no, e.what());
+        else
+          std::fprintf(o.log, "  batch %zu stopped (%s): its %zu unfinished members run again as batches of %zu and %zu\n",
+                       batch_no, e.what(), rest.size(), first.size(), second.size());
+        std::fflush(o.log);
+        run_batch(first, batch_no);
+        if (!second.empty()) run_batch(second, batch_no);
       } else if (!rest.empty()) {
         const CampaignMember& m = c.members[rest.front()];
         write_failure(m, e.what(), c.name);

@@ -35,6 +35,9 @@ struct CampaignOptions {
   // leaving the rest of its batch cut off. Set by `segforce campaign` from
   // SEGFORCE_TEST_WORKER_DIE_AFTER for worker 1's first attempt only (host/campaign/workers.hpp).
   std::size_t test_die_after = 0;
+  // Test only (CampaignRun.AFailingBatchIsHalvedUntilItsMembersRun): a batch of more members than
+  // this throws as it starts, as one too large for the device would; 0: never.
+  std::size_t test_fail_batches_over = 0;
 };
 
 struct CampaignRun {
