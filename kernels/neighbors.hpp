@@ -53,7 +53,8 @@ struct CellBins {
   // memory space's own layout: a particle's row contiguous on the host (LayoutRight), the threads
   // of a GPU warp, which search consecutive particles, reading and writing adjacent words at each
   // slot (LayoutLeft; not yet timed on a GPU). The capacity only grows: one long row (a sphere
-  // just below r_large, a large skin) costs n x row_cap x 4 bytes for the engine's life.
+  // just below r_large, a large skin) costs n x row_cap x 8 bytes (rows and row_keys) for the
+  // engine's life.
   using RowView = Kokkos::View<index_t**, MemSpace>;
   RowView rows;
   RowView row_keys;  // the partners' order keys beside rows (the insertion compares these)

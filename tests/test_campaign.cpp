@@ -524,6 +524,23 @@ TEST(CampaignRun, AFailingBatchIsHalvedUntilItsMembersRun) {
   expect_same_results(tw, segforce::read_results_table(q.table_path), "one batch vs halved once");
 }
 
+// Where a failed batch is cut (reference: the rule of halving_cut, worked by hand): at the bed
+// boundary nearest the middle when it lies within the middle half of the members, else in the
+// middle; a lone member is not cut.
+TEST(CampaignRun, HalvingCutsAtABedNearTheMiddle) {
+  using segforce::halving_cut;
+  using V = std::vector<std::size_t>;
+  EXPECT_EQ(halving_cut(V{0, 0, 1, 1}), 2u);   // the boundary is the middle
+  EXPECT_EQ(halving_cut(V{0, 1, 1, 2}), 1u);   // boundaries 1 and 3, one off the middle each: the first
+  EXPECT_EQ(halving_cut(V{0, 1, 1, 1, 1, 1, 2, 2}), 6u);  // 1 is too uneven (< 8 / 4), 6 is not
+  EXPECT_EQ(halving_cut(V{3, 3, 3, 3, 3}), 2u);  // one bed: the middle
+  V many(101, 1);
+  many[0] = 0;
+  EXPECT_EQ(halving_cut(many), 50u);  // the only boundary (1) is too uneven: the middle
+  EXPECT_EQ(halving_cut(V{0, 1}), 1u);
+  EXPECT_EQ(halving_cut(V{7}), 1u);
+}
+
 // Interrupted with SIGKILL after its first member is written, a campaign run member by member
 // resumes: the finished member is read, not run again (its file is untouched), the others are run,
 // and a stale .part left by the interruption is replaced.
@@ -838,7 +855,7 @@ void stop_forward_and_resume(const std::string& name, const std::vector<std::str
   ASSERT_TRUE(WIFEXITED(status)) << out;
   EXPECT_EQ(WEXITSTATUS(status), 5) << out;  // kExitInterrupted
   EXPECT_NE(out.find("forwarded to 2 running workers"), std::string::npos) << out;
-  // A device build names each worker's device (all on device 0 here); the CPU backend has none.
+  // A device build names each worker's device (worker 1 is on device 0); the CPU backend has none.
   const std::string worker1 = segforce::host_backend() ? "worker 1/2" : "worker 1/2 (device 0)";
   EXPECT_NE(out.find(worker1 + ": stopped (exit 5)"), std::string::npos) << out;
   EXPECT_NE(out.find("resume with: segforce campaign " + file + joined + "\n"), std::string::npos) << out;

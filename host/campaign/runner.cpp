@@ -247,6 +247,23 @@ ResultsTable table_of(const Campaign& c, const Shard& shard, std::vector<Intrude
 
 }  // namespace
 
+std::size_t halving_cut(const std::vector<std::size_t>& bed) {
+  const std::size_t n = bed.size();
+  if (n < 2) return n;
+  const std::size_t mid = n / 2;
+  std::size_t cut = mid, best = n;
+  for (std::size_t q = 1; q < n; ++q) {
+    if (bed[q] == bed[q - 1]) continue;
+    if (4 * q < n || 4 * q > 3 * n) continue;  // too uneven: the middle instead
+    const std::size_t off = q > mid ? q - mid : mid - q;
+    if (off < best) {
+      best = off;
+      cut = q;
+    }
+  }
+  return cut;
+}
+
 ResultsTable collect_campaign(const Campaign& c, const Shard& shard) {
   std::vector<IntruderCase> cases;
   std::vector<CaseReader> readers;
@@ -369,7 +386,6 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
       const auto done = [&](std::size_t k, const IntruderResult& res, const IntruderSeries& series) {
         const std::size_t mi = ms[k];
         const CampaignMember& m = c.members[mi];
-        finished[mi] = true;
         if (!res.error.empty()) {
           write_failure(m, res.error, c.name);
           ++run.failed;
@@ -394,6 +410,9 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         }
         std::fflush(o.log);
         fill_results(t, mi, m, cases[mi]);
+        // Only now: a member whose file or row was not written (an exception above) is unfinished,
+        // and runs again with the rest of its batch.
+        finished[mi] = true;
         if (o.test_die_after > 0 && run.ran == o.test_die_after) {
           std::fprintf(o.log, "  test: SEGFORCE_TEST_WORKER_DIE_AFTER=%zu reached, killing this process\n", run.ran);
           std::fflush(nullptr);
@@ -428,19 +447,9 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
       std::vector<std::size_t> rest;
       for (const auto& bm : rest_beds) rest.push_back(bm.second);
       if (ms.size() > 1 && !rest.empty()) {
-        // Cut at the bed boundary nearest the middle (a bed cut in two is sheared in both halves:
-        // the same bits), in the middle when all are on one bed.
-        std::size_t cut = rest.size() / 2;
-        std::size_t best = rest.size();
-        for (std::size_t q = 1; q < rest.size(); ++q) {
-          if (rest_beds[q].first == rest_beds[q - 1].first) continue;
-          const std::size_t off = q > rest.size() / 2 ? q - rest.size() / 2 : rest.size() / 2 - q;
-          if (off < best) {
-            best = off;
-            cut = q;
-          }
-        }
-        if (rest.size() == 1) cut = 1;
+        std::vector<std::size_t> rest_bed;
+        for (const auto& bm : rest_beds) rest_bed.push_back(bm.first);
+        const std::size_t cut = halving_cut(rest_bed);
         const std::vector<std::size_t> first(rest.begin(), rest.begin() + static_cast<std::ptrdiff_t>(cut));
         const std::vector<std::size_t> second(rest.begin() + static_cast<std::ptrdiff_t>(cut), rest.end());
         if (second.empty())

@@ -50,6 +50,13 @@ struct CampaignRun {
 
 CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o);
 
+// Where a failed batch's unfinished members are cut in two (run_campaign runs each part as a batch
+// of its own, and so on): `bed` holds each member's bed, members of one bed next to each other.
+// The bed boundary nearest the middle, if it lies between a quarter and three quarters of the way
+// (a bed cut in two is sheared in both parts: the same bits, twice the work), else the middle.
+// Returns the size of the first part: in [1, n - 1] for n >= 2; n for n < 2.
+std::size_t halving_cut(const std::vector<std::size_t>& bed);
+
 // The table of a shard from the member files alone (nothing is run).
 ResultsTable collect_campaign(const Campaign& c, const Shard& shard = {});
 

@@ -215,7 +215,7 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
   double load_sum = 0;
   for (std::size_t k = load.size() - nload; k < load.size(); ++k) load_sum += load[k];
   res.floor_load_samples = static_cast<long>(nload);
-  res.floor_load_ratio = nload > 0 ? load_sum / static_cast<double>(nload) / weight : 0.0;
+  res.floor_load_ratio = nload > 0 ? load_sum / static_cast<double>(nload) / weight : std::nan("");
 
   out.dataset("/particles/x_y_z_radius", snapshot, 4, "m");
   out.attr("/results", "settled", res.settled ? "yes" : "no (time limit)");
