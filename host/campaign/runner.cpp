@@ -444,11 +444,12 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
         if (!finished[ms[k]]) rest_beds.emplace_back(bed_of[k], ms[k]);
       std::stable_sort(rest_beds.begin(), rest_beds.end(),
                        [](const auto& a, const auto& b) { return a.first < b.first; });
-      std::vector<std::size_t> rest;
-      for (const auto& bm : rest_beds) rest.push_back(bm.second);
+      std::vector<std::size_t> rest, rest_bed;
+      for (const auto& [bed, mi] : rest_beds) {
+        rest.push_back(mi);
+        rest_bed.push_back(bed);
+      }
       if (ms.size() > 1 && !rest.empty()) {
-        std::vector<std::size_t> rest_bed;
-        for (const auto& bm : rest_beds) rest_bed.push_back(bm.first);
         const std::size_t cut = halving_cut(rest_bed);
         const std::vector<std::size_t> first(rest.begin(), rest.begin() + static_cast<std::ptrdiff_t>(cut));
         const std::vector<std::size_t> second(rest.begin() + static_cast<std::ptrdiff_t>(cut), rest.end());
