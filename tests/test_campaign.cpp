@@ -524,6 +524,57 @@ TEST(CampaignRun, AFailingBatchIsHalvedUntilItsMembersRun) {
   expect_same_results(tw, segforce::read_results_table(q.table_path), "one batch vs halved once");
 }
 
+// A member that sinks every batch it is in (CampaignOptions::test_sink_member, as one whose
+// systems the engine refuses would) is cut out by the halving: 4 -> 2 + 2, the part without it
+// runs, its part -> 1 + 1, the other member runs and it fails alone and is recorded as failed
+// (status, message, its own file), the others finished. Run again without the fault, the
+// campaign runs only that member (the finished files are read, not rewritten) and its table is
+// the one-batch run's. Reference: the same campaign run as one batch without the fault.
+TEST(CampaignRun, AMemberThatSinksEveryBatchIsRecordedFailedAlone) {
+  const auto text = [](const fs::path& dir) {
+    return "[campaign]\nname = \"sink\"\noutput = \"" + (dir / "table.h5").string() +
+           "\"\n[[sweep]]\nR = [2]\nR_rho = [1, 2]\nseed = [1, 2]\n" + std::string(kTinyBase);
+  };
+  const fs::path whole = fresh_dir("sink_whole"), faulty = fresh_dir("sink_faulty");
+  const Campaign cw = write_and_read(whole, text(whole));
+  const Campaign cf = write_and_read(faulty, text(faulty));
+  ASSERT_EQ(cf.members.size(), 4u);
+  segforce::CampaignOptions o;
+  o.max_members = 16;
+  o.progress = false;
+  std::string log;
+  const segforce::CampaignRun w = run_logged(cw, o, log);
+  const ResultsTable tw = segforce::read_results_table(w.table_path);
+  ASSERT_EQ(tw.count(segforce::kMemberFinished), 4u) << log;
+
+  const std::size_t sunk = 1;
+  o.test_sink_member = sunk + 1;
+  const segforce::CampaignRun f = run_logged(cf, o, log);
+  EXPECT_EQ(f.ran, 3u) << log;
+  EXPECT_EQ(f.failed, 1u) << log;
+  EXPECT_EQ(occurrences(log, "its 4 unfinished members run again as batches of 2 and 2"), 1u) << log;
+  EXPECT_EQ(occurrences(log, "its 2 unfinished members run again as batches of 1 and 1"), 1u) << log;
+  EXPECT_EQ(occurrences(log, cf.members[sunk].name + " failed: test: member 1 sinks its batch"), 1u) << log;
+  const ResultsTable tf = segforce::read_results_table(f.table_path);
+  EXPECT_EQ(tf.count(segforce::kMemberFinished), 3u);
+  EXPECT_EQ(tf.count(segforce::kMemberFailed), 1u);
+  EXPECT_EQ(static_cast<int>(tf.at(sunk, "status")), segforce::kMemberFailed);
+  EXPECT_NE(tf.message[sunk].find("sinks its batch"), std::string::npos) << tf.message[sunk];
+  ASSERT_TRUE(fs::exists(cf.members[sunk].file));
+  std::vector<fs::file_time_type> written;
+  for (const segforce::CampaignMember& m : cf.members) written.push_back(fs::last_write_time(m.file));
+
+  o.test_sink_member = 0;
+  const segforce::CampaignRun again = run_logged(cf, o, log);
+  EXPECT_EQ(again.already_done, 3u) << log;
+  EXPECT_EQ(again.ran, 1u) << log;
+  EXPECT_EQ(again.failed, 0u) << log;
+  EXPECT_EQ(occurrences(log, "batch 1: 1 member on 1 bed"), 1u) << log;
+  for (std::size_t k = 0; k < cf.members.size(); ++k)
+    if (k != sunk) EXPECT_EQ(fs::last_write_time(cf.members[k].file), written[k]) << cf.members[k].name;
+  expect_same_results(tw, segforce::read_results_table(again.table_path), "one batch vs a sunk member run again");
+}
+
 // Where a failed batch is cut (reference: the rule of halving_cut, worked by hand): at the bed
 // boundary nearest the middle when it lies within the middle half of the members, else in the
 // middle; a lone member is not cut.

@@ -38,6 +38,9 @@ struct CampaignOptions {
   // Test only (CampaignRun.AFailingBatchIsHalvedUntilItsMembersRun): a batch of more members than
   // this throws as it starts, as one too large for the device would; 0: never.
   std::size_t test_fail_batches_over = 0;
+  // Test only (CampaignRun.AMemberThatSinksEveryBatchIsRecordedFailedAlone): any batch that holds
+  // the member of index test_sink_member - 1 throws as it starts, alone too; 0: none.
+  std::size_t test_sink_member = 0;
 };
 
 struct CampaignRun {
