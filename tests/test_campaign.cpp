@@ -30,6 +30,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <thread>
 #include <unistd.h>
@@ -571,7 +572,9 @@ TEST(CampaignRun, AMemberThatSinksEveryBatchIsRecordedFailedAlone) {
   EXPECT_EQ(again.failed, 0u) << log;
   EXPECT_EQ(occurrences(log, "batch 1: 1 member on 1 bed"), 1u) << log;
   for (std::size_t k = 0; k < cf.members.size(); ++k)
-    if (k != sunk) EXPECT_EQ(fs::last_write_time(cf.members[k].file), written[k]) << cf.members[k].name;
+    if (k != sunk) {
+      EXPECT_EQ(fs::last_write_time(cf.members[k].file), written[k]) << cf.members[k].name;
+    }
   expect_same_results(tw, segforce::read_results_table(again.table_path), "one batch vs a sunk member run again");
 }
 
@@ -1019,6 +1022,27 @@ TEST(CampaignWorkers, SeveralPerDeviceGoRoundTheDevices) {
   EXPECT_NE(one_device.find("(all on device 0)"), std::string::npos) << one_device;
   EXPECT_NE(one_device.find("worker 3/3 (device 0)"), std::string::npos) << one_device;
   EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
+}
+
+// The MPS check behind --workers-per-gpu's warning (a CUDA build's; the check itself is
+// backend-free). Reference: an MPS daemon makes its control pipe a FIFO named `control` in
+// CUDA_MPS_PIPE_DIRECTORY; a regular file of that name or an empty folder is no daemon.
+TEST(CampaignWorkers, AnMpsDaemonIsSeenByItsControlPipe) {
+  const char* before = std::getenv("CUDA_MPS_PIPE_DIRECTORY");
+  const std::string saved = before ? before : "";
+  const fs::path dir = fresh_dir("mps");
+  ASSERT_EQ(setenv("CUDA_MPS_PIPE_DIRECTORY", dir.c_str(), 1), 0);
+  EXPECT_FALSE(segforce::mps_daemon_visible()) << "an empty folder";
+  std::ofstream(dir / "control") << "not a pipe\n";
+  EXPECT_FALSE(segforce::mps_daemon_visible()) << "a regular file named control";
+  fs::remove(dir / "control");
+  ASSERT_EQ(mkfifo((dir / "control").c_str(), 0600), 0);
+  EXPECT_TRUE(segforce::mps_daemon_visible()) << "a control pipe";
+  ASSERT_EQ(setenv("CUDA_MPS_PIPE_DIRECTORY", (dir / "absent").c_str(), 1), 0);
+  EXPECT_FALSE(segforce::mps_daemon_visible()) << "a folder that does not exist";
+  if (before) setenv("CUDA_MPS_PIPE_DIRECTORY", saved.c_str(), 1);
+  else unsetenv("CUDA_MPS_PIPE_DIRECTORY");
+  fs::remove_all(dir);
 }
 
 }  // namespace

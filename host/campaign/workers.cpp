@@ -139,6 +139,13 @@ ResultsTable merge_shard_tables(const Campaign& c, const std::vector<std::string
   return merge_results_tables(parts, conflicts);
 }
 
+bool mps_daemon_visible() {
+  const char* dir = std::getenv("CUDA_MPS_PIPE_DIRECTORY");
+  const fs::path pipes = dir && *dir ? dir : "/tmp/nvidia-mps";
+  std::error_code ec;
+  return fs::is_fifo(pipes / "control", ec);
+}
+
 std::size_t test_worker_die_after() {
   const char* w = std::getenv(kWorkerEnv);
   const char* m = std::getenv("SEGFORCE_TEST_WORKER_DIE_AFTER");

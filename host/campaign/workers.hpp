@@ -83,6 +83,12 @@ std::string worker_log_path(const std::string& table, const Shard& shard);
 ResultsTable merge_shard_tables(const Campaign& c, const std::vector<std::string>& paths,
                                 std::vector<std::string>* conflicts);
 
+// Whether an NVIDIA MPS control daemon is visible to this process: a `control` pipe (a FIFO) in
+// the folder its clients use, CUDA_MPS_PIPE_DIRECTORY when set and not empty, else /tmp/nvidia-mps
+// (a folder left by a daemon that quit holds no pipe). Without one, several workers on one device
+// take turns on it (`--workers-per-gpu`, checked on CUDA builds only).
+bool mps_daemon_visible();
+
 // Test only: SEGFORCE_TEST_WORKER_DIE_AFTER=M makes worker 1 of a pool, on its first attempt,
 // kill itself after writing M finished member files (CampaignOptions::test_die_after); 0 in any
 // other process. The pool tells each worker who it is in SEGFORCE_CAMPAIGN_WORKER=K/N/ATTEMPT.

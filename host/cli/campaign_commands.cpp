@@ -52,17 +52,6 @@ std::string figure_command(const std::string& table, const std::vector<std::stri
 constexpr int kMaxHostWorkers = 64;
 constexpr int kMaxWorkersPerDevice = 8;
 
-#if defined(KOKKOS_ENABLE_CUDA)
-// An MPS control daemon's pipe in the folder its clients use: CUDA_MPS_PIPE_DIRECTORY when set,
-// else the default /tmp/nvidia-mps (a folder left by a daemon that quit holds no `control` pipe).
-bool mps_daemon_visible() {
-  const char* dir = std::getenv("CUDA_MPS_PIPE_DIRECTORY");
-  const std::filesystem::path pipes = dir && *dir ? dir : "/tmp/nvidia-mps";
-  std::error_code ec;
-  return std::filesystem::is_fifo(pipes / "control", ec);
-}
-#endif
-
 // A command-line value that is not allowed (exit status 2, like a bad case file).
 struct UsageError : std::invalid_argument {
   using std::invalid_argument::invalid_argument;
