@@ -46,6 +46,26 @@ std::string where(index_t s, std::size_t p) {
 
 }  // namespace
 
+double largest_skin(const SystemSpec& sp, double large_ratio) {
+  if (sp.particles.empty()) return std::numeric_limits<double>::infinity();
+  std::vector<double> radii, big;
+  for (const ParticleSpec& q : sp.particles) {
+    radii.push_back(q.radius);
+    if (q.mobility == MOBILE) big.push_back(q.radius);
+  }
+  const double r_large = large_ratio * median(radii);
+  double r_bin = 0;
+  for (double r : radii)
+    if (r <= r_large) r_bin = std::max(r_bin, r);
+  const double shorter = std::min(sp.len[0], sp.len[1]);
+  double most = shorter / 3 - 2 * r_bin;  // size_cell_grids: at least 3 cells along x and y
+  if (!big.empty()) {
+    std::partial_sort(big.begin(), big.begin() + std::min<std::size_t>(2, big.size()), big.end(), std::greater<>());
+    most = std::min(most, 0.5 * shorter - big[0] - (big.size() > 1 ? big[1] : big[0]));  // the periodic image
+  }
+  return (1 - 1e-9) * most;  // strictly inside both checks, rounding included
+}
+
 Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const std::vector<SystemSpec>& systems)
     : config_(config) {
   if (systems.empty()) throw std::invalid_argument("Engine: at least one system is needed");
@@ -93,6 +113,9 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
     g.dt = sp.dt > 0 ? sp.dt : config_.dt;
     if (!(sp.dt >= 0) || !std::isfinite(sp.dt))
       throw std::invalid_argument("Engine: system " + std::to_string(s) + ": dt must be > 0 (or 0: the engine's)");
+    if (!(sp.skin >= 0) || !std::isfinite(sp.skin))
+      throw std::invalid_argument("Engine: system " + std::to_string(s) + ": skin must be > 0 (or 0: the engine's)");
+    g.skin = sp.skin;  // 0: the engine's, set below
     for (int a = 0; a < 3; ++a) {
       g.lo[a] = sp.lo[a];
       g.len[a] = sp.len[a];
@@ -108,7 +131,7 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
       std::partial_sort(big.begin(), big.begin() + std::min<std::size_t>(2, big.size()), big.end(), std::greater<>());
       const double r1 = big[0], r2 = big.size() > 1 ? big[1] : big[0];
       const double half = 0.5 * std::min(sp.len[0], sp.len[1]);
-      const double skin_guess = config_.skin > 0 ? config_.skin : 0.2 * medians[s];
+      const double skin_guess = sp.skin > 0 ? sp.skin : (config_.skin > 0 ? config_.skin : 0.2 * medians[s]);
       if (r1 + r2 + skin_guess >= half)
         throw std::invalid_argument("Engine: system " + std::to_string(s) + ": the largest mobile sphere (radius " +
                                     std::to_string(r1) + " m) would touch its own periodic image: the box must be "
@@ -131,12 +154,14 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
     n = g.end;
   }
   if (!(config_.skin > 0)) config_.skin = 0.2 * medians[0];
-  size_cell_grids(geom_host_, r_bin, config_.skin);
+  for (SystemGeometry& g : geom_host_)
+    if (!(g.skin > 0)) g.skin = config_.skin;
+  size_cell_grids(geom_host_, r_bin);
   frames_ = DriftFrameView("segforce::Engine::frames", S);
   {
     auto fh = Kokkos::create_mirror_view(frames_);
     for (index_t s = 0; s < S; ++s) {
-      frames[s].reach += config_.skin;
+      frames[s].reach += geom_host_[s].skin;
       fh(s) = frames[s];
     }
     Kokkos::deep_copy(frames_, fh);
@@ -274,7 +299,7 @@ void Engine::rebuild() {
   sync_springs();  // the carry-over reads the old list's slots
   sort_by_cell(state_, scratch_, bins_, geom_, nsystems());
   std::swap(list_, old_list_);
-  build_neighbor_list(state_, bins_, geom_, config_.skin, old_list_, list_);
+  build_neighbor_list(state_, bins_, geom_, old_list_, list_);
   if (pair_rows()) {
     build_pair_links(state_, list_);
     pairs_.reserve((static_cast<slot_t>(list_.idx.extent(0)) + 1) / 2);  // a row per pair
@@ -296,7 +321,7 @@ void Engine::reset_frames() {
 void Engine::step() {
   const double worst = kick_drift(state_, geom_, control_, bins_.x_build, frames_, frame_read_, drift_scratch_);
   frame_read_ ^= 1;
-  if (worst > config_.skin) rebuild();
+  if (worst > 1.0) rebuild();  // some system has moved past its skin
   if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(),
                       /*fuse_kick=*/true, v_next_, w_next_, sliced_rows())) {
     kick(state_, geom_);

@@ -52,6 +52,11 @@ struct SystemSpec {
   // advances every system by its own dt, so that system s is at time step_count() dt_s, and its
   // trajectory is bitwise the one it has alone.
   double dt = 0;
+  // m; 0: EngineConfig::skin. The list holds the pairs of system s within r_i + r_j + skin_s and
+  // is rebuilt (for all systems) when any system has moved half its own skin: a system whose
+  // spheres move farther per step (a larger dt) can be given a larger skin, so that it does not
+  // set the rebuild pace of the others. The trajectory does not depend on any skin.
+  double skin = 0;
   SystemControl control;
   std::vector<ParticleSpec> particles;
 };
@@ -83,6 +88,12 @@ struct EngineState {
   std::vector<double> frame_shift;
   std::size_t particles() const { return radius.size(); }
 };
+
+// The largest skin (m) an engine with this large_ratio (EngineConfig) accepts for system `sp`,
+// below which its checks pass: its largest two mobile spheres and the skin within half the
+// periodic box, three cells of 2 r_bin + skin along x and y. (The engine refuses a system above it
+// with the check's own message.) +inf for a system without particles.
+double largest_skin(const SystemSpec& sp, double large_ratio);
 
 // The particles of system `s` of a saved state as specs (gid order), to rebuild an engine with
 // exactly these particles; the density is recovered from mass and radius. The new engine draws

@@ -68,11 +68,11 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
           const Vec3 moved = BoxImage(g)(load(x, i) - p0);
           const double zeta = p0.z - fr.z_ref;
           const Vec3 rho(moved.x - b[0] * zeta, moved.y - b[1] * zeta, moved.z - b[2] * zeta);
-          // |b| = |D| / H; |D| past the guard: report more than any skin (a rebuild).
+          // |b| = |D| / H, in units of the system's skin; |D| past the guard: more than any (a rebuild).
           const double nd = math::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
           const double q = nd > fr.guard && fr.inv_height > 0
                                ? 1e300
-                               : 2.0 * math::sqrt(norm2(rho)) + nd * fr.inv_height * fr.reach;
+                               : (2.0 * math::sqrt(norm2(rho)) + nd * fr.inv_height * fr.reach) / g.skin;
           if (q > worst) worst = q;
         }, Kokkos::Max<double>(team_worst));
         Kokkos::single(Kokkos::PerTeam(team), [&]() { bw(team.league_rank()) = team_worst; });

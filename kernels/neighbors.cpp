@@ -5,11 +5,11 @@
 
 namespace segforce {
 
-void size_cell_grids(std::vector<SystemGeometry>& geoms, const std::vector<double>& r_bin, double skin) {
+void size_cell_grids(std::vector<SystemGeometry>& geoms, const std::vector<double>& r_bin) {
   index_t next = 0;
   for (std::size_t s = 0; s < geoms.size(); ++s) {
     SystemGeometry& g = geoms[s];
-    g.cell_size = 2.0 * r_bin[s] + skin;
+    g.cell_size = 2.0 * r_bin[s] + g.skin;
     for (int a = 0; a < 3; ++a) {
       int n = static_cast<int>(g.len[a] / g.cell_size);
       if (a < 2 && n < 3)
@@ -181,13 +181,13 @@ struct CellBox {
   }
 };
 
-KOKKOS_INLINE_FUNCTION CellBox cell_box(const SystemGeometry& g, const Vec3& xi, double ri, double skin) {
+KOKKOS_INLINE_FUNCTION CellBox cell_box(const SystemGeometry& g, const Vec3& xi, double ri) {
   int c[3];
   cell_coords(g, xi, c);
   // Reach in cells: one for bed particles; enough to cover r_i + r_bin + skin for a large one.
   int reach[3] = {1, 1, 1};
   if (ri > g.r_large) {
-    const double cut = ri + 0.5 * (g.cell_size + skin);  // r_i + r_bin + skin
+    const double cut = ri + 0.5 * (g.cell_size + g.skin);  // r_i + r_bin + skin
     for (int a = 0; a < 3; ++a) {
       const double width = g.len[a] / g.ncell[a];
       reach[a] = 1 + static_cast<int>(cut / width);
@@ -220,12 +220,11 @@ struct CandidateScan {
   IndexView sys;
   GeometryView geom;
   IndexView cell_start, large_prefix, large_idx;
-  double skin;
 
   template <class F>
   KOKKOS_INLINE_FUNCTION void operator()(index_t i, F&& visit) const {
     const SystemGeometry& g = geom(sys(i));
-    cell_box(g, load(x, i), radius(i), skin).for_each_cell(g, [&](index_t cell) {
+    cell_box(g, load(x, i), radius(i)).for_each_cell(g, [&](index_t cell) {
       for (index_t j = cell_start(cell); j < cell_start(cell + 1); ++j) {
         if (j == i || radius(j) > g.r_large) continue;
         visit(j);
@@ -251,7 +250,7 @@ struct CandidateScan {
   };
   KOKKOS_INLINE_FUNCTION Groups groups(index_t i) const {
     const SystemGeometry& g = geom(sys(i));
-    Groups gr{i, load(x, i), radius(i), BoxImage(g), cell_box(g, load(x, i), radius(i), skin), 0, large_prefix(g.begin), 0};
+    Groups gr{i, load(x, i), radius(i), BoxImage(g), cell_box(g, load(x, i), radius(i)), 0, large_prefix(g.begin), 0};
     gr.ncells = gr.box.count();
     gr.count = gr.ncells + (large_prefix(g.end) - gr.large_begin);
     return gr;
@@ -261,7 +260,7 @@ struct CandidateScan {
   KOKKOS_INLINE_FUNCTION void partners_in_group(const Groups& gr, int q, F&& partner) const {
     const SystemGeometry& g = geom(sys(gr.i));
     const auto within = [&](index_t j) {
-      const double cut = gr.ri + radius(j) + skin;
+      const double cut = gr.ri + radius(j) + g.skin;
       if (norm2(gr.image(gr.xi - load(x, j))) < cut * cut) partner(j);
     };
     if (q < gr.ncells) {
@@ -282,9 +281,9 @@ using ScratchCounter = Kokkos::View<slot_t*, ExecSpace::scratch_memory_space, Ko
 }  // namespace
 
 void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
-                         double skin, const NeighborList& old_list, NeighborList& list) {
+                         const NeighborList& old_list, NeighborList& list) {
   const index_t n = state.size();
-  CandidateScan scan{state.x, state.radius, state.system, geom, bins.cell_start, bins.large_prefix, bins.large_idx, skin};
+  CandidateScan scan{state.x, state.radius, state.system, geom, bins.cell_start, bins.large_prefix, bins.large_idx};
   auto x = state.x;
   auto radius = state.radius;
   auto sys = state.system;
@@ -321,7 +320,7 @@ void build_neighbor_list(const ParticleState& state, CellBins& bins, const Geome
           const Vec3 xi = load(x, i);
           slot_t len = 0;
           scan(i, [&](index_t j) {
-            const double cut = ri + radius(j) + skin;
+            const double cut = ri + radius(j) + g.skin;
             if (!(norm2(image(xi - load(x, j))) < cut * cut)) return;
             if (len < cap) {  // insertion into the ordered row
               const index_t key = static_cast<index_t>(okey(j));

@@ -75,9 +75,9 @@ KOKKOS_INLINE_FUNCTION index_t cell_index(const SystemGeometry& g, int cx, int c
   return g.cell_begin + (cz * g.ncell[1] + cy) * g.ncell[0] + cx;
 }
 
-// Host side: sizes the cell grid of each system from its bin radius and the skin.
+// Host side: sizes the cell grid of each system from its bin radius and its skin (geoms[s].skin).
 // Throws with a clear message when a periodic box is too small for three cells.
-void size_cell_grids(std::vector<SystemGeometry>& geoms, const std::vector<double>& r_bin, double skin);
+void size_cell_grids(std::vector<SystemGeometry>& geoms, const std::vector<double>& r_bin);
 
 // Sorts particles of every system by (cell, gid), permuting the whole state; fills bins.
 // `scratch` must have the same size as `state`; after the call it holds the previous state.
@@ -91,7 +91,7 @@ void sort_by_cell(ParticleState& state, ParticleState& scratch, CellBins& bins, 
 // A bed particle's candidates are searched once: its partners go in key order into a scratch row
 // of bins.row_cap slots (grown, and the search redone, when a row is longer), then into the list.
 void build_neighbor_list(const ParticleState& state, CellBins& bins, const GeometryView& geom,
-                         double skin, const NeighborList& old_list, NeighborList& list);
+                         const NeighborList& old_list, NeighborList& list);
 
 // Fills list.owned, list.row_shift and list.link (a particle owns the pairs whose partner has the
 // higher order key; every list is symmetric: j lists i whenever i

@@ -57,6 +57,7 @@ struct SystemGeometry {
   index_t cell_begin = 0;  // first global cell index of this system
   index_t begin = 0, end = 0;  // particle range
   double dt = 0;               // s: the system's time step (SystemSpec::dt, else EngineConfig::dt)
+  double skin = 0;             // m: the system's Verlet skin (SystemSpec::skin, else EngineConfig::skin)
 };
 
 // What the host controller sets per system each step: a few scalars, copied up when changed.

@@ -215,6 +215,15 @@ TEST(CampaignFile, ExpandsBlocksRangesAndSharedMembers) {
   const Campaign c2 = segforce::read_campaign_text(
       "[campaign]\nname = \"x\"\noutput = \"elsewhere/x.h5\"\n" + text.substr(text.find("figures")), "other.toml");
   EXPECT_EQ(c2.key, c.key);
+  // numerics.skin_follows_dt changes a batch's rebuilds, not its results: not part of the keys;
+  // numerics.skin_follows_dt = 3 names the field.
+  const Campaign c3 = segforce::read_campaign_text(
+      text + "[numerics]\nskin_follows_dt = false\n", "no_follow.toml");
+  ASSERT_EQ(c3.members.size(), c.members.size());
+  for (std::size_t k = 0; k < c.members.size(); ++k) EXPECT_EQ(c3.members[k].key, c.members[k].key);
+  const std::string bad = expect_case_error(text + "[numerics]\nskin_follows_dt = 3\n");
+  EXPECT_NE(bad.find("numerics.skin_follows_dt"), std::string::npos) << bad;
+  EXPECT_NE(bad.find("must be true or false"), std::string::npos) << bad;
 }
 
 TEST(CampaignFile, IncludeTakesTheBlocksOfOtherFiles) {

@@ -317,6 +317,15 @@ TEST(CheckpointRestart, RefusesTheCheckpointOfAnotherCase) {
   c5.files.contacts = false;
   c5.files.stop_at = 0.002;
   EXPECT_THROW(run_shear(c5, more), RunInterrupted);
+  // So may numerics.skin_follows_dt (it acts on batches of several time steps only): accepted.
+  CaseReader follow = CaseReader::from_string(std::string(kShearCase) + "[numerics]\nskin_follows_dt = false\n",
+                                              "ckpt_shear_follow.toml");
+  ShearCase c6 = shear_case(follow, out);
+  c6.files.restart = default_checkpoint_path(out);  // c5's: its output settings
+  c6.files.snapshot_interval = 0;
+  c6.files.contacts = false;
+  c6.files.stop_at = 0.003;
+  EXPECT_THROW(run_shear(c6, follow), RunInterrupted);
   remove_run(out);
 }
 

@@ -231,6 +231,11 @@ TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
     std::vector<SystemSpec> own = specs;
     for (int s = 0; s < 3; ++s) own[s].dt = dts[s];
     Engine batch(cfg, mats, own);
+    // The same batch with skins that follow the time steps (SystemSpec::skin, as pace_skins sets
+    // them in a campaign's phase B): the lists and the rebuilds differ, the trajectories may not.
+    std::vector<SystemSpec> paced = own;
+    for (int s = 0; s < 3; ++s) paced[s].skin = cfg.skin * dts[s] / dts[1];  // from the smallest dt up
+    Engine batch_paced(cfg, mats, paced);
     std::vector<Engine> alone;
     alone.reserve(3);
     for (int s = 0; s < 3; ++s) {
@@ -240,6 +245,7 @@ TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
     }
     for (int chunk = 1; chunk <= 3; ++chunk) {
       batch.run(250);
+      batch_paced.run(250);
       for (Engine& e : alone) e.run(250);
       const std::vector<Diagnostics> db = batch.diagnostics();
       const std::vector<double> pb = slab_profiles(batch);
@@ -252,14 +258,22 @@ TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
         for (std::size_t k = 0; k < a.xvw.size(); ++k)
           ASSERT_EQ(bits(a.xvw[k]), bits(b.xvw[k])) << what << ": gid " << k / 9 << " component " << k % 9 << ": "
                                                      << a.xvw[k] << " vs " << b.xvw[k];
+        const Snap c = snap(batch_paced, s);
+        for (std::size_t k = 0; k < c.xvw.size(); ++k)
+          ASSERT_EQ(bits(c.xvw[k]), bits(b.xvw[k])) << what << " (paced skins): gid " << k / 9 << " component " << k % 9;
         expect_same_diagnostics(db[s], alone[s].diagnostics()[0], what);
+        expect_same_diagnostics(batch_paced.diagnostics()[s], alone[s].diagnostics()[0], what + " (paced skins)");
         const std::vector<double> pa = slab_profiles(alone[s]);
         ASSERT_EQ(pa.size() * 3, pb.size());
         EXPECT_EQ(std::memcmp(pa.data(), pb.data() + s * pa.size(), pa.size() * sizeof(double)), 0)
             << what << ": profiles differ";
+        const std::vector<double> pc = slab_profiles(batch_paced);
+        EXPECT_EQ(std::memcmp(pa.data(), pc.data() + s * pa.size(), pa.size() * sizeof(double)), 0)
+            << what << ": profiles differ (paced skins)";
       }
     }
     EXPECT_GT(batch.rebuild_count(), 2);
+    EXPECT_NE(batch_paced.rebuild_count(), batch.rebuild_count()) << "the skins made no difference to test";
   }
 }
 

@@ -126,6 +126,30 @@ TEST(NeighborFrame, EachSystemsFrameAdvancesByItsOwnTimeStep) {
   EXPECT_EQ(rebuilds_in(N, {fast, sheared_layers(6, 0)}, true), N / p2);
 }
 
+TEST(NeighborFrame, ASystemWithALargerSkinRebuildsAtItsOwnPace) {
+  // As above, the second system steps with twice the engine's dt, but with twice the skin of its
+  // own (SystemSpec::skin): the batch's rebuilds come when the first of the two bounds, each with
+  // its system's skin, passes: (n 2 dt U / H)(2 skin + 2 r) > 2 skin for the fast one (463), not
+  // its period at the engine's skin (253); the slow one's (506) comes later. Boxes 8 d wide: the
+  // fast lid's guard (a quarter of the width, 0.01 m at 1.8e-5 m a step) would come at 556. A
+  // frame whose reach took the engine's skin would give the fast one 506 (3 rebuilds, not 4).
+  // The trajectories are those of the uniform skin's run, bit for bit.
+  const long N = 2000;
+  ASSERT_GT(period(2 * dt * U, 0.25 * 8 * d), 463);
+  const long p1 = period(dt * U / H * (skin + 2 * r), skin);
+  const long p2 = period(2 * dt * U / H * (2 * skin + 2 * r), 2 * skin);
+  ASSERT_EQ(p1, 506);
+  ASSERT_EQ(p2, 463);
+  SystemSpec fast = sheared_layers(8, 0);
+  fast.dt = 2 * dt;
+  EngineState uniform, own;
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(8, 0), fast}, true, &uniform), N / 253);
+  fast.skin = 2 * skin;
+  EXPECT_EQ(rebuilds_in(N, {sheared_layers(8, 0), fast}, true, &own), N / p2);
+  EXPECT_EQ(test::first_difference(uniform.x, own.x), -1);
+  EXPECT_EQ(test::first_difference(uniform.v, own.v), -1);
+}
+
 TEST(NeighborFrame, TheFastestSphereCountsInEveryTeamOfTheReduction) {
   // kick_drift takes the largest displacement in teams of kDriftTeam particles, then over the
   // teams. 600 spheres at rest, 2.5 d apart, none touching, no lid (the rest frame): the one that

@@ -23,6 +23,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -107,10 +108,9 @@ struct PhaseBRun {
   PhaseBStats stats;
 };
 
-PhaseBRun run_members(const std::vector<IntruderCase>& cs, const ShearedBed& bed) {
+PhaseBRun run_members(const std::vector<IntruderCase>& cs, const std::vector<const ShearedBed*>& beds) {
   std::vector<const IntruderCase*> cases;
   for (const IntruderCase& c : cs) cases.push_back(&c);
-  const std::vector<const ShearedBed*> beds(cs.size(), &bed);
   Progress progress(1, 0, false);
   PhaseBRun out;
   out.results.resize(cs.size());
@@ -124,6 +124,10 @@ PhaseBRun run_members(const std::vector<IntruderCase>& cs, const ShearedBed& bed
   measure_intruders(cases, beds, progress, done, {}, &out.stats);
   for (std::size_t k = 0; k < cs.size(); ++k) EXPECT_EQ(done_count[k], 1) << "member " << k;
   return out;
+}
+
+PhaseBRun run_members(const std::vector<IntruderCase>& cs, const ShearedBed& bed) {
+  return run_members(cs, std::vector<const ShearedBed*>(cs.size(), &bed));
 }
 
 IntruderCase repack_member(double measure, double density_ratio, double size_ratio, double repack) {
@@ -211,6 +215,111 @@ TEST(IntruderBatch, PhaseBCountsTheParticleStepsItsEngineRan) {
   const PhaseBRun b = run_members(always, bed[0]);
   EXPECT_EQ(b.stats.repacks, 2);
   EXPECT_EQ(b.stats.particle_steps, n[0] * steps[0] + n[1] * steps[1] + n[2] * steps[2]);
+}
+
+// numerics.skin_follows_dt in a batch of three bed densities (1250, 2500 and 5000 kg/m^3: dt grows
+// with sqrt(rho)): with it the 5000 member's system gets a skin 1.41 times the case's, the others
+// (rho = 2500 holds the most spheres: the reference; 1250, a smaller dt) the case's own, and the
+// batch rebuilds less often than with one skin for all, which the denser bed's larger steps set.
+// The dense member measures longest, so that its system is carried, skin and all, through the
+// repacks that drop the others as they finish. Reference: the batch with one skin
+// (skin_follows_dt = false); the trajectories do not depend on the skins, so every result and
+// series is the same bit for bit.
+TEST(IntruderBatch, SkinsThatFollowTheTimeStepRebuildLessWithTheSameResults) {
+  const auto member = [](double rho, double size, double measure, bool follow) {
+    CaseReader reader = CaseReader::from_string(
+        "[run]\nsettle_time = 0.1\nshear_time = 0.1\nprogress = false\n"
+        "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\ndensity = " + std::to_string(rho) +
+            "\n[numerics]\nskin_follows_dt = " + (follow ? "true" : "false") +
+            "\n[intruder]\nsettle_in_time = 0.005\nmin_time = 0\ntarget_rel_error = 0\nmeasure_time = " +
+            std::to_string(measure) + "\nsize_ratio = " + std::to_string(size) + "\n",
+        "follow_dt");
+    return read_intruder_case(reader);
+  };
+  const IntruderCase light = member(1250, 2, 0.03, true), mid = member(2500, 2, 0.04, true),
+                     dense = member(5000, 2, 0.08, true);
+  ASSERT_NEAR(dense.shear.dt / mid.shear.dt, std::sqrt(2.0), 1e-12);
+  ASSERT_NEAR(mid.shear.dt / light.shear.dt, std::sqrt(2.0), 1e-12);
+  Progress pa(1, 0, false), pb(1, 0, false), pc(1, 0, false);
+  const std::vector<ShearedBed> bl = shear_beds({light.shear}, pa), bm = shear_beds({mid.shear}, pb),
+                                bd = shear_beds({dense.shear}, pc);
+  ASSERT_TRUE(bl[0].error.empty() && bm[0].error.empty() && bd[0].error.empty());
+  const std::vector<const ShearedBed*> beds = {&bm[0], &bm[0], &bd[0], &bl[0]};
+  const auto members = [&](bool follow) {
+    return std::vector<IntruderCase>{member(2500, 2, 0.04, follow), member(2500, 1.5, 0.04, follow),
+                                     member(5000, 2, 0.08, follow), member(1250, 2, 0.03, follow)};
+  };
+  const PhaseBRun a = run_members(members(false), beds), b = run_members(members(true), beds);
+  EXPECT_EQ(a.stats.steps, b.stats.steps);
+  EXPECT_GE(b.stats.repacks, 1);
+  EXPECT_EQ(a.stats.repacks, b.stats.repacks);
+  EXPECT_LT(b.stats.rebuilds, a.stats.rebuilds);
+  std::printf("[ info ] rebuilds: %ld with one skin, %ld with skins that follow dt (%ld steps, %d repacks)\n",
+              a.stats.rebuilds, b.stats.rebuilds, a.stats.steps, a.stats.repacks);
+  for (int k = 0; k < 4; ++k) {
+    SCOPED_TRACE("member " + std::to_string(k));
+    ASSERT_TRUE(a.results[k].error.empty()) << a.results[k].error;
+    ASSERT_TRUE(b.results[k].error.empty()) << b.results[k].error;
+    EXPECT_EQ(a.results[k].force, b.results[k].force);
+    EXPECT_EQ(a.results[k].z_eq, b.results[k].z_eq);
+    EXPECT_EQ(a.results[k].measured_time, b.results[k].measured_time);
+    EXPECT_EQ(a.series[k].z, b.series[k].z);
+    EXPECT_EQ(a.series[k].wall_height, b.series[k].wall_height);
+    EXPECT_EQ(a.series[k].contact_ratio, b.series[k].contact_ratio);
+  }
+}
+
+// pace_skins' rule (reference: worked by hand). The time step of the most spheres is the
+// reference (ties: the smaller); a system of a larger dt gets the engine's skin x dt_s / dt_ref,
+// capped where its box would refuse it (largest_skin), never below the engine's; the others the
+// engine's; one time step leaves every skin alone.
+TEST(IntruderBatch, PaceSkinsScalesEachSystemsSkinByItsTimeStep) {
+  const auto system = [](double dt, int n, double box) {
+    SystemSpec s;
+    s.dt = dt;
+    s.len[0] = s.len[1] = box;
+    s.len[2] = 1;
+    for (int k = 0; k < n; ++k) {  // apart: 0.025 m in x and y, 0.1 m in z
+      ParticleSpec p;
+      p.x = Vec3(0.01 + 0.025 * (k % 2), 0.01 + 0.025 * ((k / 2) % 2), 0.05 + 0.1 * (k / 4));
+      p.radius = 0.01;
+      p.density = 2500;
+      s.particles.push_back(p);
+    }
+    return s;
+  };
+  EngineConfig cfg;
+  cfg.dt = 1e-5;
+  cfg.skin = 0.002;
+  std::vector<SystemSpec> specs = {system(1e-5, 10, 1), system(2e-5, 4, 1), system(0.5e-5, 4, 1), system(0, 3, 1)};
+  pace_skins(specs, cfg);
+  EXPECT_DOUBLE_EQ(specs[0].skin, 0.002);
+  EXPECT_DOUBLE_EQ(specs[1].skin, 0.004);
+  EXPECT_DOUBLE_EQ(specs[2].skin, 0.002);  // a smaller dt: the engine's
+  EXPECT_DOUBLE_EQ(specs[3].skin, 0.002);  // dt 0: the engine's, the reference
+  // Ties: the smaller dt is the reference.
+  std::vector<SystemSpec> tie = {system(2e-5, 5, 1), system(1e-5, 5, 1)};
+  pace_skins(tie, cfg);
+  EXPECT_DOUBLE_EQ(tie[0].skin, 0.004);
+  EXPECT_DOUBLE_EQ(tie[1].skin, 0.002);
+  // A box of 0.065 m: 3 cells of 2 r + skin allow a skin below 0.065 / 3 - 0.02 = 0.00167, and
+  // the periodic image below 0.0325 - 0.02 = 0.0125: the skin of 0.004 is capped at the cell
+  // bound, under the engine's 0.002, so the system keeps the engine's.
+  std::vector<SystemSpec> capped = {system(1e-5, 10, 1), system(2e-5, 4, 0.065)};
+  pace_skins(capped, cfg);
+  EXPECT_DOUBLE_EQ(capped[1].skin, 0.002);
+  std::vector<SystemSpec> roomy = {system(1e-5, 10, 1), system(3e-5, 4, 0.07)};
+  pace_skins(roomy, cfg);  // 0.07 / 3 - 0.02 = 0.00333: between 0.002 and the wanted 0.006
+  EXPECT_NEAR(roomy[1].skin, 0.07 / 3 - 0.02, 1e-9);
+  EXPECT_LE(roomy[1].skin, largest_skin(roomy[1], cfg.large_ratio));
+  EXPECT_NO_THROW(Engine(cfg, MaterialTable({Material{}}), {roomy[1]}));
+  SystemSpec over = roomy[1];  // just above the bound: fewer than 3 cells along x and y
+  over.skin = (0.07 / 3 - 0.02) * (1 + 1e-6);
+  EXPECT_THROW(Engine(cfg, MaterialTable({Material{}}), {over}), std::invalid_argument);
+  std::vector<SystemSpec> one = {system(1e-5, 10, 1), system(1e-5, 4, 1)};
+  pace_skins(one, cfg);
+  EXPECT_EQ(one[0].skin, 0.0);
+  EXPECT_EQ(one[1].skin, 0.0);
 }
 
 }  // namespace

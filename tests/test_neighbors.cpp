@@ -119,15 +119,17 @@ index_t system_of(const Engine& e, gid_t g) {
   return -1;
 }
 
-// Brute force: partner gids of every gid with |dx| < r_i + r_j + extra (minimum image), ascending.
+// Brute force: partner gids of every gid with |dx| < r_i + r_j + extra (minimum image), ascending;
+// extra < 0: each system's own skin (SystemGeometry::skin).
 std::vector<std::vector<gid_t>> brute_force(const Engine& e, const HostState& h, double extra) {
   std::vector<std::vector<gid_t>> out(h.x.size());
   for (index_t s = 0; s < e.nsystems(); ++s) {
     const SystemGeometry& g = e.geometry(s);
+    const double add = extra < 0 ? g.skin : extra;
     for (gid_t i = g.begin; i < g.end; ++i)
       for (gid_t j = g.begin; j < g.end; ++j) {
         if (i == j) continue;
-        const double cut = h.r[i] + h.r[j] + extra;
+        const double cut = h.r[i] + h.r[j] + add;
         if (norm2(minimum_image(g, h.x[i] - h.x[j])) < cut * cut) out[i].push_back(j);
       }
   }
@@ -261,6 +263,47 @@ INSTANTIATE_TEST_SUITE_P(
                       GasCase{"large_4r_8r", {8, 4}, 28, 20, 0, 20, 600},
                       GasCase{"outside_z_grid", {4}, 14, 6, -8, 14, 230}),
     [](const ::testing::TestParamInfo<GasCase>& i) { return std::string(i.param.name); });
+
+// Systems of one engine with skins of their own (SystemSpec::skin; 0: the engine's): each
+// system's list holds its pairs within r_i + r_j + its skin. Reference: the brute-force search
+// with each system's skin, before and after motion (rebuilds at the pace of the system that
+// needs one first).
+TEST(NeighborSkin, EachSystemsListIsCutAtItsOwnSkin) {
+  const double r = 1e-3;
+  std::mt19937_64 rng(777);
+  std::vector<SystemSpec> specs = {random_gas(GasCase{"a", {}, 14, 14, 0, 14, 200}, r, 0.3, rng),
+                                   random_gas(GasCase{"b", {4}, 20, 14, 0, 14, 300}, r, 0.3, rng),
+                                   random_gas(GasCase{"c", {}, 14, 14, 0, 14, 200}, r, 0.3, rng)};
+  specs[0].skin = 0.1 * r;
+  specs[1].skin = 0.6 * r;  // specs[2]: 0, the engine's
+  EngineConfig cfg;
+  cfg.dt = 2e-5;
+  cfg.skin = 0.3 * r;
+  Engine e(cfg, MaterialTable({Material{1e6, 0.4, 0.8, 0.5}}), specs);
+  ASSERT_EQ(e.geometry(0).skin, 0.1 * r);
+  ASSERT_EQ(e.geometry(1).skin, 0.6 * r);
+  ASSERT_EQ(e.geometry(2).skin, 0.3 * r);
+  std::vector<std::size_t> pairs(3, 0), pairs_at_engine_skin(3, 0);
+  for (int check = 0; check < 3; ++check) {
+    if (check > 0) e.run(150);
+    const HostState h = host_state(e);
+    const HostList l = host_list(e);
+    check_structure(e, l, "per-system skins");
+    const auto ref = brute_force(e, h, -1);
+    const auto uniform = brute_force(e, h, cfg.skin);
+    for (std::size_t g = 0; g < ref.size(); ++g) {
+      ASSERT_EQ(l.partners[g], ref[g]) << "step " << e.step_count() << ": partners of gid " << g;
+      pairs[system_of(e, static_cast<gid_t>(g))] += ref[g].size();
+      pairs_at_engine_skin[system_of(e, static_cast<gid_t>(g))] += uniform[g].size();
+    }
+  }
+  // The skins made a difference: fewer pairs than the engine's skin would list in system 0, more in 1.
+  EXPECT_LT(pairs[0], pairs_at_engine_skin[0]);
+  EXPECT_GT(pairs[1], pairs_at_engine_skin[1]);
+  EXPECT_EQ(pairs[2], pairs_at_engine_skin[2]);
+  specs[0].skin = -1e-4;
+  EXPECT_THROW(Engine(cfg, MaterialTable({Material{1e6, 0.4, 0.8, 0.5}}), specs), std::invalid_argument);
+}
 
 // Reference: the brute-force search, as above. With a skin of 2.5 r a bed particle of the gas
 // (solid fraction 0.34) lists some 30 partners, more than the first capacity of the one-search rows (24, kernels/

@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <map>
 #include <memory>
 #include <optional>
 #include <random>
@@ -289,9 +290,31 @@ struct Measurement {
 
 }  // namespace
 
+void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config) {
+  std::map<double, long> spheres;  // per time step
+  for (const SystemSpec& sp : specs) spheres[sp.dt > 0 ? sp.dt : config.dt] += static_cast<long>(sp.particles.size());
+  if (spheres.size() < 2) return;
+  double ref = 0;
+  long most = -1;
+  for (const auto& [dt, n] : spheres)
+    if (n > most) {  // ties: the smaller dt (std::map is ascending)
+      most = n;
+      ref = dt;
+    }
+  for (SystemSpec& sp : specs) {
+    const double want = config.skin * ((sp.dt > 0 ? sp.dt : config.dt) / ref);  // exact for dt = ref
+    // Larger only, and only as far as the engine's checks allow (a box that just holds an
+    // intruder and its periodic image). A system of a smaller dt keeps the case's skin: a smaller
+    // one would make it rebuild about as often as the reference, and its own pace with the case's
+    // skin is slower (bench/RESULTS.md, "Skins that follow the time step", 2026-12-24).
+    sp.skin = want <= config.skin ? config.skin : std::max(config.skin, std::min(want, largest_skin(sp, config.large_ratio)));
+  }
+}
+
 bool can_share_measurement(const ShearCase& a, const ShearCase& b) {
   return a.skin_d * a.bed.d == b.skin_d * b.bed.d && a.force_scheme == b.force_scheme &&
-         a.sheared_frame == b.sheared_frame && same_material(a.material, b.material);
+         a.sheared_frame == b.sheared_frame && a.skin_follows_dt == b.skin_follows_dt &&
+         same_material(a.material, b.material);
 }
 
 bool can_share_engine(const ShearCase& a, const ShearCase& b) {
@@ -503,6 +526,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     for (std::size_t k = 0; k < S; ++k) results[k] = m[k].res;
     return results;
   }
+  if (s0.skin_follows_dt) pace_skins(specs, engine_config(s0));
   // The engine is a pointer: it is rebuilt without the finished members' systems (repack below).
   std::unique_ptr<Engine> engine = std::make_unique<Engine>(engine_config(s0), MaterialTable(materials), specs);
   Engine* b = engine.get();

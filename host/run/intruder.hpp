@@ -87,8 +87,16 @@ struct ShearedBed {
   std::string error;                // non-empty: this bed's system failed; no state
 };
 
+// The skins of a phase-B engine's systems when they step with several time steps
+// (numerics.skin_follows_dt): a system of a larger dt than dt_ref, the time step that holds the
+// most spheres, gets config.skin x dt_s / dt_ref (as far as largest_skin allows), so that it
+// needs a rebuild about as often as the reference systems rather than setting the pace for all
+// (its spheres move farther per step); the others keep config.skin. One time step: nothing
+// changes. The trajectories do not depend on the skins.
+void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config);
+
 // Whether two cases can share an engine in phase B (measure_intruders): the same skin, force
-// scheme, rebuild frame and bed material; their time steps may differ (each system steps with
+// scheme, rebuild frame, skin_follows_dt and bed material; their time steps may differ (each system steps with
 // its own, SystemSpec::dt). The intruder materials must also fit the engine's material table
 // (kMaxMaterials - 1 distinct intruder frictions).
 bool can_share_measurement(const ShearCase& a, const ShearCase& b);

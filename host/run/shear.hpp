@@ -42,6 +42,11 @@ struct ShearCase {
   // numerics.sheared_frame: the rebuild test measures displacements from the lid's affine field
   // (EngineConfig::sheared_frame; the same trajectory, fewer rebuilds)
   bool sheared_frame = true;
+  // numerics.skin_follows_dt: in a batch of members of several time steps (a campaign's phase B)
+  // a system of a larger dt than most of the batch's spheres have gets skin_d d x its dt / theirs,
+  // so that the systems whose spheres move farther per step do not set the rebuild pace of all
+  // (measure_intruders, pace_skins; the same trajectory, fewer rebuilds); false: every system skin_d d
+  bool skin_follows_dt = true;
   double slab_d = 1.0;        // profile slab height, d
   double bulk_margin_d = 3.0; // bulk region: this far from either wall, d
   OutputOptions files;        // [output]: snapshots, checkpoints; restart and stop time from the CLI
