@@ -264,6 +264,37 @@ INSTANTIATE_TEST_SUITE_P(
                       GasCase{"outside_z_grid", {4}, 14, 6, -8, 14, 230}),
     [](const ::testing::TestParamInfo<GasCase>& i) { return std::string(i.param.name); });
 
+// A large sphere's cell box must reach r_i + r_bin + skin, the skin included. Built by hand so that
+// the skin decides: bed spheres of radius r, skin s = 0.2 r, cells of width w = L / floor(L / (2 r
+// + s)); the large sphere's radius R = 2 w - r - s / 2 puts (R + r) / w just below 2 and (R + r +
+// s) / w just above, so a box without the skin reaches 2 cells, with it 3. A bed sphere at
+// R + r + 0.75 s along x (in the list's cut, not touching), with the large sphere at 0.99 of its
+// cell, sits 3 cells away. Reference: the brute-force search with the skin.
+TEST(NeighborSkin, ALargeSpheresCellBoxReachesItsSkin) {
+  const double r = 1e-3, skin = 0.2 * r, L = 20 * r;
+  const int ncell = static_cast<int>(L / (2 * r + skin));
+  const double w = L / ncell, R = 2 * w - r - skin / 2;
+  ASSERT_EQ(ncell, 9);  // more than 2 x 3 + 1: the box does not cover the row
+  ASSERT_GT(R, 1.6 * r);  // large (EngineConfig::large_ratio)
+  SystemSpec sp;
+  sp.len[0] = sp.len[1] = sp.len[2] = L;
+  const double xl = 1.99 * w, yz = 0.5 * L;
+  sp.particles.push_back(sphere(Vec3(xl, yz, yz), Vec3(), R, 2500));
+  sp.particles.push_back(sphere(Vec3(xl + R + r + 0.75 * skin, yz, yz), Vec3(), r, 2500));
+  ASSERT_EQ(static_cast<int>(std::floor((xl + R + r + 0.75 * skin) / w)) - static_cast<int>(std::floor(xl / w)), 3);
+  for (int k = 0; k < 6; ++k)  // bed spheres away from both (the median radius is r)
+    sp.particles.push_back(sphere(Vec3((k + 0.5) * 3 * r, 0.1 * L, 0.1 * L), Vec3(), r, 2500));
+  EngineConfig cfg;
+  cfg.skin = skin;
+  Engine e(cfg, MaterialTable({Material{1e6, 0.4, 0.8, 0.5}}), {sp});
+  ASSERT_EQ(e.geometry(0).ncell[0], ncell);
+  const HostState h = host_state(e);
+  const HostList l = host_list(e);
+  const auto ref = brute_force(e, h, skin);
+  ASSERT_EQ(ref[0], std::vector<gid_t>({1}));
+  for (std::size_t g = 0; g < ref.size(); ++g) EXPECT_EQ(l.partners[g], ref[g]) << "partners of gid " << g;
+}
+
 // Systems of one engine with skins of their own (SystemSpec::skin; 0: the engine's): each
 // system's list holds its pairs within r_i + r_j + its skin. Reference: the brute-force search
 // with each system's skin, before and after motion (rebuilds at the pace of the system that
