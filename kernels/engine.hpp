@@ -153,7 +153,10 @@ class Engine {
   // rebuild, which gives the sorted order and list of the interrupted run exactly, and carries
   // the saved springs over; then the current positions are put in. Step and rebuild counters,
   // forces and controls are the saved ones, so the next step() is the one the run would have made.
-  // A refused state leaves the engine as it was, bit for bit.
+  // A refused state leaves the engine as it was, bit for bit. The state holds no skins: each
+  // system's skin is this engine's (SystemSpec::skin), and it must be at least the saving engine's,
+  // or a saved spring of a pair now beyond the list's cut may find no slot, and the state is
+  // refused (a repack keeps every system's spec, skin included).
   void restore(const EngineState& state);
 
   // Adds this instant's z-profile slab sums (kernels/profiles.hpp) into acc (S x nslab x NCOL);
