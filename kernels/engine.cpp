@@ -154,8 +154,10 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
     n = g.end;
   }
   if (!(config_.skin > 0)) config_.skin = 0.2 * medians[0];
-  for (SystemGeometry& g : geom_host_)
+  for (SystemGeometry& g : geom_host_) {
     if (!(g.skin > 0)) g.skin = config_.skin;
+    g.inv_skin = 1.0 / g.skin;
+  }
   size_cell_grids(geom_host_, r_bin);
   frames_ = DriftFrameView("segforce::Engine::frames", S);
   {

@@ -72,7 +72,7 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
           const double nd = math::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
           const double q = nd > fr.guard && fr.inv_height > 0
                                ? 1e300
-                               : (2.0 * math::sqrt(norm2(rho)) + nd * fr.inv_height * fr.reach) / g.skin;
+                               : (2.0 * math::sqrt(norm2(rho)) + nd * fr.inv_height * fr.reach) * g.inv_skin;
           if (q > worst) worst = q;
         }, Kokkos::Max<double>(team_worst));
         Kokkos::single(Kokkos::PerTeam(team), [&]() { bw(team.league_rank()) = team_worst; });

@@ -58,6 +58,7 @@ struct SystemGeometry {
   index_t begin = 0, end = 0;  // particle range
   double dt = 0;               // s: the system's time step (SystemSpec::dt, else EngineConfig::dt)
   double skin = 0;             // m: the system's Verlet skin (SystemSpec::skin, else EngineConfig::skin)
+  double inv_skin = 0;         // 1/m: 1 / skin (the rebuild test multiplies, kick_drift)
 };
 
 // What the host controller sets per system each step: a few scalars, copied up when changed.
