@@ -44,25 +44,42 @@ std::string where(index_t s, std::size_t p) {
   return "system " + std::to_string(s) + ", particle " + std::to_string(p);
 }
 
-}  // namespace
+// A system's radii as the engine sizes and checks it (the constructor and largest_skin): the
+// median, the large threshold large_ratio x median, the bin radius r_bin (the largest radius at
+// or below it) and the two largest mobile radii r1 >= r2 (r2 = r1 for one; none: mobile false).
+struct SystemRadii {
+  double median = 0, r_large = 0, r_bin = 0, r1 = 0, r2 = 0;
+  bool mobile = false;
+};
 
-double largest_skin(const SystemSpec& sp, double large_ratio) {
-  if (sp.particles.empty()) return std::numeric_limits<double>::infinity();
+SystemRadii radii_of(const SystemSpec& sp, double large_ratio) {
+  SystemRadii out;
   std::vector<double> radii, big;
   for (const ParticleSpec& q : sp.particles) {
     radii.push_back(q.radius);
     if (q.mobility == MOBILE) big.push_back(q.radius);
   }
-  const double r_large = large_ratio * median(radii);
-  double r_bin = 0;
+  out.median = median(radii);
+  out.r_large = large_ratio * out.median;
   for (double r : radii)
-    if (r <= r_large) r_bin = std::max(r_bin, r);
-  const double shorter = std::min(sp.len[0], sp.len[1]);
-  double most = shorter / 3 - 2 * r_bin;  // size_cell_grids: at least 3 cells along x and y
+    if (r <= out.r_large) out.r_bin = std::max(out.r_bin, r);
   if (!big.empty()) {
     std::partial_sort(big.begin(), big.begin() + std::min<std::size_t>(2, big.size()), big.end(), std::greater<>());
-    most = std::min(most, 0.5 * shorter - big[0] - (big.size() > 1 ? big[1] : big[0]));  // the periodic image
+    out.mobile = true;
+    out.r1 = big[0];
+    out.r2 = big.size() > 1 ? big[1] : big[0];
   }
+  return out;
+}
+
+}  // namespace
+
+double largest_skin(const SystemSpec& sp, double large_ratio) {
+  if (sp.particles.empty()) return std::numeric_limits<double>::infinity();
+  const SystemRadii rd = radii_of(sp, large_ratio);
+  const double shorter = std::min(sp.len[0], sp.len[1]);
+  double most = shorter / 3 - 2 * rd.r_bin;  // size_cell_grids: at least 3 cells along x and y
+  if (rd.mobile) most = std::min(most, 0.5 * shorter - rd.r1 - rd.r2);  // the periodic image
   return (1 - 1e-9) * most;  // strictly inside both checks, rounding included
 }
 
@@ -99,7 +116,8 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
       if (q.mobility == FROZEN) { if (fg0 < 0) fg0 = g; fg1 = g + 1; }
       if (q.flags & FLAG_TETHERED) { if (tg0 < 0) tg0 = g; tg1 = g + 1; }
     }
-    medians[s] = median(radii);
+    const SystemRadii rd = radii_of(sp, config_.large_ratio);
+    medians[s] = rd.median;
     {
       // The two largest radii of any mobility (walls included: they are partners too).
       std::vector<double> top(radii);
@@ -124,12 +142,8 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
     // Minimum image keeps one copy of each partner: the two largest mobile spheres plus the skin
     // must fit in half the periodic box, or a moving intruder would miss contacts with periodic
     // images (and could touch its own). Wall spheres stay where the builder put them.
-    std::vector<double> big;
-    for (const ParticleSpec& q : sp.particles)
-      if (q.mobility == MOBILE) big.push_back(q.radius);
-    if (!big.empty()) {
-      std::partial_sort(big.begin(), big.begin() + std::min<std::size_t>(2, big.size()), big.end(), std::greater<>());
-      const double r1 = big[0], r2 = big.size() > 1 ? big[1] : big[0];
+    if (rd.mobile) {
+      const double r1 = rd.r1, r2 = rd.r2;
       const double half = 0.5 * std::min(sp.len[0], sp.len[1]);
       const double skin_guess = sp.skin > 0 ? sp.skin : (config_.skin > 0 ? config_.skin : 0.2 * medians[s]);
       if (r1 + r2 + skin_guess >= half)
@@ -138,11 +152,8 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
                                     "longer than 2 (r1 + r2 + skin) = " + std::to_string(2 * (r1 + r2 + skin_guess)) +
                                     " m in x and y");
     }
-    g.r_large = config_.large_ratio * medians[s];
-    double rb = 0;
-    for (double r : radii)
-      if (r <= g.r_large) rb = std::max(rb, r);
-    r_bin[s] = rb;
+    g.r_large = rd.r_large;
+    r_bin[s] = rd.r_bin;
     g.begin = n;
     g.end = n + static_cast<index_t>(sp.particles.size());
     geom_host_.push_back(g);

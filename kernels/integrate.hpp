@@ -34,9 +34,8 @@ using DriftFrameView = Kokkos::View<DriftFrame*, MemSpace>;
 // v += dt/2 a, w += dt/2 alpha, x += dt v (then wrap into the periodic box), dt each particle's
 // system's (SystemGeometry::dt). Returns the largest over the particles of (2 |rho_i| + |b| reach)
 // / skin of their system (DriftFrame, SystemGeometry::skin): the engine rebuilds when it exceeds 1.
-// `parity` selects
-// the frames' shift read (D before this step); the first particle of each system writes
-// D + dt v_rigid into the other one.
+// `parity` selects the frames' shift read (D before this step); the first particle of each system
+// writes D + dt v_rigid into the other one.
 // The reduction is in two stages: a team of kDriftTeam particles (one thread each on a device;
 // one thread walking them on the host) takes the largest of its particles into `block_worst`
 // (resized on first use, kept between calls), then the blocks' largest is taken. A maximum is

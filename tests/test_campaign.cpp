@@ -497,11 +497,14 @@ TEST(CampaignRun, MembersOfOtherBedDensitiesShareOneBatchAndGiveTheirOwnResults)
 // for the device would) is run again as two halves, cut between beds, and so on until the parts
 // run. Reference: the same campaign run as one batch, the same table bit for bit (but for the
 // batch bookkeeping); every member finished, none recorded as failed.
+// Four tethered members on two beds (seeds), two intruders each, the table in dir.
+std::string two_bed_campaign(const std::string& name, const fs::path& dir) {
+  return "[campaign]\nname = \"" + name + "\"\noutput = \"" + (dir / "table.h5").string() +
+         "\"\n[[sweep]]\nR = [2]\nR_rho = [1, 2]\nseed = [1, 2]\n" + std::string(kTinyBase);
+}
+
 TEST(CampaignRun, AFailingBatchIsHalvedUntilItsMembersRun) {
-  const auto text = [](const fs::path& dir) {
-    return "[campaign]\nname = \"halves\"\noutput = \"" + (dir / "table.h5").string() +
-           "\"\n[[sweep]]\nR = [2]\nR_rho = [1, 2]\nseed = [1, 2]\n" + std::string(kTinyBase);
-  };
+  const auto text = [](const fs::path& dir) { return two_bed_campaign("halves", dir); };
   const fs::path whole = fresh_dir("halves_whole"), parts = fresh_dir("halves_parts"), pairs = fresh_dir("halves_pairs");
   const Campaign cw = write_and_read(whole, text(whole));
   const Campaign cp = write_and_read(parts, text(parts));
@@ -541,10 +544,7 @@ TEST(CampaignRun, AFailingBatchIsHalvedUntilItsMembersRun) {
 // campaign runs only that member (the finished files are read, not rewritten) and its table is
 // the one-batch run's. Reference: the same campaign run as one batch without the fault.
 TEST(CampaignRun, AMemberThatSinksEveryBatchIsRecordedFailedAlone) {
-  const auto text = [](const fs::path& dir) {
-    return "[campaign]\nname = \"sink\"\noutput = \"" + (dir / "table.h5").string() +
-           "\"\n[[sweep]]\nR = [2]\nR_rho = [1, 2]\nseed = [1, 2]\n" + std::string(kTinyBase);
-  };
+  const auto text = [](const fs::path& dir) { return two_bed_campaign("sink", dir); };
   const fs::path whole = fresh_dir("sink_whole"), faulty = fresh_dir("sink_faulty");
   const Campaign cw = write_and_read(whole, text(whole));
   const Campaign cf = write_and_read(faulty, text(faulty));

@@ -247,8 +247,8 @@ TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
       batch.run(250);
       batch_paced.run(250);
       for (Engine& e : alone) e.run(250);
-      const std::vector<Diagnostics> db = batch.diagnostics();
-      const std::vector<double> pb = slab_profiles(batch);
+      const std::vector<Diagnostics> db = batch.diagnostics(), dc = batch_paced.diagnostics();
+      const std::vector<double> pb = slab_profiles(batch), pc = slab_profiles(batch_paced);
       for (index_t s = 0; s < 3; ++s) {
         const std::string what = "system " + std::to_string(s) + " step " + std::to_string(batch.step_count());
         EXPECT_EQ(batch.dt(s), dts[s]);
@@ -260,14 +260,14 @@ TEST(Determinism, SystemsOfDifferentTimeStepsInOneBatchEqualEachAloneBitwise) {
                                                      << a.xvw[k] << " vs " << b.xvw[k];
         const Snap c = snap(batch_paced, s);
         for (std::size_t k = 0; k < c.xvw.size(); ++k)
-          ASSERT_EQ(bits(c.xvw[k]), bits(b.xvw[k])) << what << " (paced skins): gid " << k / 9 << " component " << k % 9;
+          ASSERT_EQ(bits(c.xvw[k]), bits(b.xvw[k]))
+              << what << " (paced skins): gid " << k / 9 << " component " << k % 9;
         expect_same_diagnostics(db[s], alone[s].diagnostics()[0], what);
-        expect_same_diagnostics(batch_paced.diagnostics()[s], alone[s].diagnostics()[0], what + " (paced skins)");
+        expect_same_diagnostics(dc[s], alone[s].diagnostics()[0], what + " (paced skins)");
         const std::vector<double> pa = slab_profiles(alone[s]);
         ASSERT_EQ(pa.size() * 3, pb.size());
         EXPECT_EQ(std::memcmp(pa.data(), pb.data() + s * pa.size(), pa.size() * sizeof(double)), 0)
             << what << ": profiles differ";
-        const std::vector<double> pc = slab_profiles(batch_paced);
         EXPECT_EQ(std::memcmp(pa.data(), pc.data() + s * pa.size(), pa.size() * sizeof(double)), 0)
             << what << ": profiles differ (paced skins)";
       }

@@ -157,14 +157,12 @@ std::string member_name(std::size_t index, const std::map<std::string, double>& 
   return buf;
 }
 
-// Hash of what makes a run: the resolved case without its output name, its progress switch and
-// numerics.skin_follows_dt (a batch's skins change its speed, not one bit of its results; left
-// out, too, so that the members a campaign finished before the field existed still count).
+// Hash of what makes a run: the resolved case without its run settings (is_run_setting: the output
+// name, the progress switch, numerics.skin_follows_dt).
 std::string resolved_key(const CaseReader& r) {
   std::string s;
   for (const auto& [k, v] : r.resolved())
-    if (k != "run.output" && k != "run.name" && k != "run.progress" && k != "numerics.skin_follows_dt")
-      s += k + "=" + v + "\n";
+    if (!is_run_setting(k)) s += k + "=" + v + "\n";
   return text_hash(s);
 }
 

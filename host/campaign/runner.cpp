@@ -346,9 +346,9 @@ CampaignRun run_campaign(const Campaign& c, const CampaignOptions& o) {
       if (o.test_fail_batches_over > 0 && ms.size() > o.test_fail_batches_over)
         throw std::runtime_error("test: a batch of more than " + std::to_string(o.test_fail_batches_over) +
                                  " members (CampaignOptions::test_fail_batches_over)");
-      for (std::size_t mi : ms)
-        if (o.test_sink_member > 0 && mi + 1 == o.test_sink_member)
-          throw std::runtime_error("test: member " + std::to_string(mi) + " sinks its batch (CampaignOptions::test_sink_member)");
+      if (o.test_sink_member > 0 && std::find(ms.begin(), ms.end(), o.test_sink_member - 1) != ms.end())
+        throw std::runtime_error("test: member " + std::to_string(o.test_sink_member - 1) +
+                                 " sinks its batch (CampaignOptions::test_sink_member)");
       std::vector<ShearedBed> beds(bed_cases.size());
       for (std::size_t g = 0; g < groups.size(); ++g) {
         const auto ta = std::chrono::steady_clock::now();

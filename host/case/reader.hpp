@@ -4,6 +4,7 @@
 // CaseError with one message a user can act on ("field bed.d = -0.005 m: must be > 0").
 #include <toml.hpp>
 
+#include <array>
 #include <limits>
 #include <map>
 #include <set>
@@ -16,6 +17,21 @@ namespace segforce {
 struct CaseError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
+
+// Resolved case fields that say how a run reports or how fast it goes, never what it computes. A
+// campaign member's key leaves them out (host/campaign/campaign.cpp), and a checkpoint may be
+// continued with other values of them (host/run/run_files.cpp, which lets [output] change too).
+// numerics.skin_follows_dt acts only on batches of several time steps, which a run with
+// checkpoints never is, and is left out of the keys so that members finished before it existed
+// still count. (numerics.sheared_frame and force_scheme change no result either, but stay in the
+// keys that finished campaigns already carry.)
+inline constexpr std::array<const char*, 4> kRunSettingFields = {"run.output", "run.name", "run.progress",
+                                                                 "numerics.skin_follows_dt"};
+inline bool is_run_setting(const std::string& field) {
+  for (const char* f : kRunSettingFields)
+    if (field == f) return true;
+  return false;
+}
 
 // An allowed interval; open or closed at each end.
 struct Range {

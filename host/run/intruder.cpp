@@ -291,8 +291,9 @@ struct Measurement {
 }  // namespace
 
 void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config) {
+  const auto dt_of = [&](const SystemSpec& sp) { return sp.dt > 0 ? sp.dt : config.dt; };
   std::map<double, long> spheres;  // per time step
-  for (const SystemSpec& sp : specs) spheres[sp.dt > 0 ? sp.dt : config.dt] += static_cast<long>(sp.particles.size());
+  for (const SystemSpec& sp : specs) spheres[dt_of(sp)] += static_cast<long>(sp.particles.size());
   if (spheres.size() < 2) return;
   double ref = 0;
   long most = -1;
@@ -302,12 +303,13 @@ void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config) {
       ref = dt;
     }
   for (SystemSpec& sp : specs) {
-    const double want = config.skin * ((sp.dt > 0 ? sp.dt : config.dt) / ref);  // exact for dt = ref
+    const double want = config.skin * (dt_of(sp) / ref);  // exact for dt = ref
     // Larger only, and only as far as the engine's checks allow (a box that just holds an
     // intruder and its periodic image). A system of a smaller dt keeps the case's skin: a smaller
     // one would make it rebuild about as often as the reference, and its own pace with the case's
     // skin is slower (bench/RESULTS.md, "Skins that follow the time step", 2026-12-24).
-    sp.skin = want <= config.skin ? config.skin : std::max(config.skin, std::min(want, largest_skin(sp, config.large_ratio)));
+    sp.skin = want <= config.skin ? config.skin
+                                  : std::max(config.skin, std::min(want, largest_skin(sp, config.large_ratio)));
   }
 }
 

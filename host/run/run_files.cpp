@@ -21,14 +21,16 @@ std::string stem_of(const std::string& output) {
   return stem;
 }
 
-// Case fields that may differ between a checkpoint and the case it is continued with: where the
-// files go and when they are written, not what is computed.
-bool may_differ(const std::string& field) {
-  // numerics.skin_follows_dt acts only on a batch of several time steps, which a run with
-  // checkpoints never is (measure_intruders refuses one): it may differ, or be absent from a
-  // checkpoint written before it existed.
-  return field.rfind("output.", 0) == 0 || field == "run.output" || field == "run.name" || field == "run.progress" ||
-         field == "numerics.skin_follows_dt";
+// Case fields that may differ between a checkpoint and the case it is continued with (or be absent
+// from a checkpoint written before they existed): where the files go and when they are written,
+// and the run settings (is_run_setting), not what is computed.
+bool may_differ(const std::string& field) { return field.rfind("output.", 0) == 0 || is_run_setting(field); }
+
+// "run.output, run.name, ...": the run settings, for messages.
+std::string run_settings_list() {
+  std::string s;
+  for (const char* f : kRunSettingFields) s += (s.empty() ? "" : ", ") + std::string(f);
+  return s;
 }
 
 std::string fmt(double x) {
@@ -94,8 +96,8 @@ RunFiles::RunFiles(const std::string& job, const std::string& output, const Outp
       if (it == c.case_fields.end() || it->second != value)
         throw CaseError("checkpoint " + opt_.restart + " belongs to another case: field " + field + " is " +
                         (it == c.case_fields.end() ? std::string("absent") : "\"" + it->second + "\"") +
-                        " there and \"" + value + "\" here (only [output] and run.output, run.name, run.progress, "
-                        "numerics.skin_follows_dt may change on a restart)");
+                        " there and \"" + value + "\" here (only [output] and " + run_settings_list() +
+                        " may change on a restart)");
     }
     for (const auto& [field, value] : c.case_fields)
       if (!may_differ(field) && !case_fields_.count(field))
