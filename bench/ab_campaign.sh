@@ -5,27 +5,38 @@
 # the same card minutes apart (bench/README.md, "Campaigns").
 #   here:  git archive COMMIT | gzip > .device/base.tar.gz
 #   there: scripts/device.sh build && bench/ab_campaign.sh .device/base.tar.gz OUT ROUNDS FILE...
+# Or with binaries built here (scripts/device.sh prebuild NAME REF, then unpack there): A is an
+# executable instead of a tarball, and SEGFORCE_AB_B names B's (default build/cuda/segforce):
+#   there: scripts/device.sh unpack && SEGFORCE_AB_B=.device/prebuilt/head/segforce \
+#            bench/ab_campaign.sh .device/prebuilt/base/segforce OUT ROUNDS FILE...
 # Each run's log goes to OUT/<file>-<a|b>-<round>.log; a summary line per run is printed.
 set -uo pipefail
-[ $# -ge 4 ] || { sed -n '2,8p' "$0"; exit 2; }
+[ $# -ge 4 ] || { sed -n '2,12p' "$0"; exit 2; }
 tarball=$1 out=$2 rounds=$3
 shift 3
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-base=${SEGFORCE_AB_BASE:-/tmp/segforce-base}
-mkdir -p "$out" "$base"
-tar -xzf "$tarball" -C "$base"
-prefix_root=${SEGFORCE_CACHE:-$HOME/.cache/segforce}/bundle-root/usr
-# git archive puts the commit in the tarball's header; the base build is stamped with it (where
-# the machine has git: the H100 of 2026-12-22 had none, and the base printed "unknown").
-base_commit=$(gzip -dc "$tarball" | git get-tar-commit-id 2>/dev/null | cut -c1-12)
-(cd "$base" && cmake --preset cuda -DCMAKE_PREFIX_PATH="$prefix_root" -DCMAKE_POLICY_VERSION_MINIMUM=3.5 \
-  -DSEGFORCE_GIT_COMMIT_OVERRIDE="$base_commit" \
-  -DCMAKE_CXX_COMPILER="$("$root"/scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper" \
-  -DGTest_DIR="$prefix_root/lib/x86_64-linux-gnu/cmake/GTest" >"$out/base-configure.log" 2>&1 &&
-  cmake --build build/cuda -j "$(nproc)" --target segforce >"$out/base-build.log" 2>&1) ||
-  { echo "base build failed"; tail -20 "$out/base-build.log"; exit 1; }
-a=$base/build/cuda/segforce
-b=$root/build/cuda/segforce
+. "$root/bench/timed_campaign.sh"
+mkdir -p "$out"
+b=${SEGFORCE_AB_B:-$root/build/cuda/segforce}
+if [ -x "$tarball" ] && [ ! -d "$tarball" ]; then
+  a=$tarball
+else
+  base=${SEGFORCE_AB_BASE:-/tmp/segforce-base}
+  mkdir -p "$base"
+  tar -xzf "$tarball" -C "$base"
+  prefix_root=${SEGFORCE_CACHE:-$HOME/.cache/segforce}/bundle-root/usr
+  # git archive puts the commit in the tarball's header; the base build is stamped with it (where
+  # the machine has git: the H100 of 2026-12-22 had none, and the base printed "unknown").
+  base_commit=$(gzip -dc "$tarball" | git get-tar-commit-id 2>/dev/null | cut -c1-12)
+  (cd "$base" && cmake --preset cuda -DCMAKE_PREFIX_PATH="$prefix_root" -DCMAKE_POLICY_VERSION_MINIMUM=3.5 \
+    -DSEGFORCE_GIT_COMMIT_OVERRIDE="$base_commit" \
+    -DCMAKE_CXX_COMPILER="$("$root"/scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper" \
+    -DGTest_DIR="$prefix_root/lib/x86_64-linux-gnu/cmake/GTest" >"$out/base-configure.log" 2>&1 &&
+    cmake --build build/cuda -j "$(nproc)" --target segforce >"$out/base-build.log" 2>&1) ||
+    { echo "base build failed"; tail -20 "$out/base-build.log"; exit 1; }
+  a=$base/build/cuda/segforce
+fi
+[ -x "$b" ] || { echo "ab_campaign.sh: B, $b, is not an executable (SEGFORCE_AB_B)" >&2; exit 2; }
 echo "A: $("$a" --version 2>&1 | head -1)"
 echo "B: $("$b" --version 2>&1 | head -1)"
 for r in $(seq 1 "$rounds"); do
@@ -35,12 +46,8 @@ for r in $(seq 1 "$rounds"); do
       exe=$a
       [ "$side" = b ] && exe=$b
       rm -rf out/bench
-      t0=$(date +%s.%N)
-      "$exe" campaign "$file" --batch 512 --batch-particles 40000000 -q >"$out/$tag-$side-$r.log" 2>&1
-      rc=$?
-      t1=$(date +%s.%N)
-      echo "$tag $side round $r: rc $rc, $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.1f", b - a}') s"
-      grep -E '^  phase|^campaign' "$out/$tag-$side-$r.log" | sed 's/^/    /'
+      timed_campaign "$tag $side round $r" "$out/$tag-$side-$r.log" \
+        "$exe" campaign "$file" --batch 512 --batch-particles 40000000 -q
     done
   done
 done

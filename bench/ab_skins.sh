@@ -15,6 +15,7 @@ shift 4
 [ -f "$file" ] || { echo "ab_skins.sh: no campaign file $file" >&2; exit 2; }
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
+. "$(dirname "${BASH_SOURCE[0]}")/timed_campaign.sh"
 dir=$(dirname "$file")
 tag=$(basename "$file" .toml)
 # The copies sit beside FILE, so that its relative includes resolve; removed on exit.
@@ -52,12 +53,7 @@ for r in $(seq 1 "$rounds"); do
     copies+=("$copy")
     variant "$v" "$r" "$copy" || exit 1
     log=$out/$tag-$v-$r.log
-    t0=$(date +%s.%N)
-    "$exe" campaign "$copy" -q "$@" >"$log" 2>&1
-    rc=$?
-    t1=$(date +%s.%N)
-    echo "$tag $v round $r: rc $rc, $(awk -v a="$t0" -v b="$t1" 'BEGIN{printf "%.1f", b - a}') s"
-    grep -E '^  phase|^campaign' "$log" | sed 's/^/    /'
+    timed_campaign "$tag $v round $r" "$log" "$exe" campaign "$copy" -q "$@"
     grep -E '^  m[0-9]+.*(F/\(m_i g\)|mean displacement)' "$log" | sort >"$out/$tag-$v-$r.results"
   done
 done

@@ -9,13 +9,23 @@
 #                                  tree does not have this checkout's git history
 #   scripts/device.sh build        (on the GPU machine) Kokkos for CUDA, then the cuda preset
 #   scripts/device.sh test         ctest on the CUDA build
+#   scripts/device.sh prebuild NAME [REF]
+#                                  (here) builds the CUDA binaries (segforce and the two benches)
+#                                  of REF (a commit; default: this tree) and packs them with the
+#                                  shared libraries they load, but for the C library, libstdc++
+#                                  and the driver, into .device/prebuilt-NAME.tar.xz; a device
+#                                  call then skips its 3-4 minute build (see "unpack")
+#   scripts/device.sh unpack       (there) unpacks every .device/prebuilt-*.tar.xz into
+#                                  .device/prebuilt/NAME/ and checks that each segforce starts
+#                                  (prints its --version); run .device/prebuilt/NAME/segforce
 #   scripts/device.sh bench OUT    benchmarks, JSON records into OUT
 #   scripts/device.sh all OUT [SIZES]  build, benchmarks (packing at each size, default
 #                                  1e4 1e5 1e6), then the tests; logs and JSON into OUT.
 #                                  Switches (environment): SEGFORCE_DEADLINE (s, 570),
 #                                  SEGFORCE_BATCHES ("64 256": batches of 1e4 systems),
 #                                  SEGFORCE_TESTS (1) / SEGFORCE_TESTS_FIRST (0) /
-#                                  SEGFORCE_TEST_TIMEOUT (300), SEGFORCE_NCU (0),
+#                                  SEGFORCE_TEST_TIMEOUT (300), SEGFORCE_TEST_JOBS (2: more
+#                                  processes time-share one card), SEGFORCE_NCU (0),
 #                                  SEGFORCE_SAVE_BUILD (0), SEGFORCE_SKIP_BUILD (0),
 #                                  SEGFORCE_CAMPAIGN (0: 1 runs the Fig. 3a batch benchmark
 #                                  of bench/README.md, batched and one by one, after the build;
@@ -63,6 +73,67 @@ case "$cmd" in
   test)
     ctest --test-dir build/cuda --output-on-failure -E '\.t1$' "$@"
     ;;
+  prebuild)
+    # The CUDA build compiles without a GPU (CI does it); sm_90 code built here runs on the H100
+    # and H200. The GPU machines seen so far run a newer distribution (Ubuntu 24.04, glibc 2.39),
+    # so their own C library and libstdc++ (both backward compatible) are used, and every other
+    # library the binaries load travels with them.
+    name=${1:?prebuild NAME [REF]}
+    ref=${2:-}
+    case "$name" in *[!A-Za-z0-9_.-]*) echo "prebuild: NAME in letters, digits, '.', '_', '-'" >&2; exit 2 ;; esac
+    src=$root
+    if [ -n "$ref" ]; then
+      commit=$(git rev-parse --short=12 "$ref")
+      src=${TMPDIR:-/tmp}/segforce-prebuild-$name
+      rm -rf "$src"
+      mkdir -p "$src"
+      git archive "$ref" | tar -x -C "$src"
+    else
+      "$0" stamp >/dev/null
+      commit=$(cat "$bundle/commit")
+    fi
+    export SEGFORCE_JOBS=${SEGFORCE_JOBS:-$(nproc)}
+    scripts/setup.sh --cuda >/dev/null
+    wrapper="$(scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper"
+    (cd "$src" && cmake --preset cuda -DSEGFORCE_GIT_COMMIT_OVERRIDE="$commit" -DCMAKE_CXX_COMPILER="$wrapper" \
+      -DSEGFORCE_BENCH=ON >/dev/null &&
+      cmake --build build/cuda -j "$SEGFORCE_JOBS" --target segforce segforce_bench segforce_bench_phase_b)
+    dest=$bundle/prebuilt/$name
+    rm -rf "$dest"
+    mkdir -p "$dest/lib"
+    cp "$src/build/cuda/segforce" "$src/build/cuda/bench/segforce_bench" "$src/build/cuda/bench/segforce_bench_phase_b" "$dest/"
+    for exe in "$dest"/segforce*; do
+      ldd "$exe" | awk '/=> \//{print $3}'
+    done | sort -u | while read -r lib; do
+      case "$(basename "$lib")" in
+        libc.so*|libm.so*|libpthread.so*|libdl.so*|librt.so*|libresolv.so*|libutil.so*|libnsl.so*|libanl.so*|ld-linux*) ;;
+        libstdc++.so*|libgcc_s.so*|libcuda.so*) ;;
+        *) cp -L "$lib" "$dest/lib/" ;;
+      esac
+    done
+    echo "$commit" >"$dest/commit"
+    tar -cJf "$bundle/prebuilt-$name.tar.xz" -C "$bundle/prebuilt" "$name"
+    echo "[device] $bundle/prebuilt-$name.tar.xz: $commit, $(du -h "$bundle/prebuilt-$name.tar.xz" | cut -f1)" \
+      "($(ls "$dest/lib" | wc -l) libraries)"
+    ;;
+  unpack)
+    mkdir -p "$bundle/prebuilt"
+    for t in "$bundle"/prebuilt-*.tar.xz; do
+      [ -f "$t" ] || { echo "unpack: no $bundle/prebuilt-*.tar.xz" >&2; exit 1; }
+      name=$(basename "$t" .tar.xz)
+      name=${name#prebuilt-}
+      rm -rf "${bundle:?}/prebuilt/$name"
+      tar -xJf "$t" -C "$bundle/prebuilt"
+      d=$bundle/prebuilt/$name
+      for exe in segforce segforce_bench segforce_bench_phase_b; do
+        mv "$d/$exe" "$d/.$exe"
+        printf '#!/bin/sh\nd=$(dirname "$(readlink -f "$0")")\nLD_LIBRARY_PATH="$d/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}" exec "$d/.%s" "$@"\n' \
+          "$exe" >"$d/$exe"
+        chmod +x "$d/$exe"
+      done
+      echo "[device] $d: $("$d/segforce" --version 2>&1 | head -1)"
+    done
+    ;;
   bench)
     out=${1:-bench-out}
     mkdir -p "$out"
@@ -107,7 +178,7 @@ case "$cmd" in
     fi
     run_tests() {
       [ "${SEGFORCE_TESTS:-1}" = 1 ] || return 0
-      capped "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j"${SEGFORCE_TEST_JOBS:-16}" >"$out/test.log" 2>&1
+      capped "${SEGFORCE_TEST_TIMEOUT:-300}" "$0" test -j"${SEGFORCE_TEST_JOBS:-2}" >"$out/test.log" 2>&1
       echo "tests: rc $? at $(elapsed) s"
       grep -E 'tests passed|Failed|\*\*\*|Not Run' "$out/test.log" | tail -25
     }
