@@ -39,6 +39,13 @@ elseif(SEGFORCE_BACKEND STREQUAL "hip")
 else()
   kokkos_check(DEVICES OpenMP)
 endif()
+# On a GPU backend every test holds the one device, so that `ctest -jN` runs them one at a time:
+# processes that time-share a card, each blocking on a read every step, ran 10-200 times slower
+# than on the CPU (bench/RESULTS.md, session 20). Empty on the CPU.
+set(SEGFORCE_DEVICE_TEST_LOCK "")
+if(SEGFORCE_BACKEND STREQUAL "cuda" OR SEGFORCE_BACKEND STREQUAL "hip")
+  set(SEGFORCE_DEVICE_TEST_LOCK RESOURCE_LOCK segforce_device)
+endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(HDF5 REQUIRED COMPONENTS C)

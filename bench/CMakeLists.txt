@@ -5,7 +5,8 @@ function(segforce_add_bench name source test)
   target_link_libraries(${name} PRIVATE segforce_core segforce_warnings)
   if(SEGFORCE_TESTS)
     add_test(NAME ${test} COMMAND ${name} --small)
-    set_tests_properties(${test} PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_PROC_BIND=false" TIMEOUT 300)
+    set_tests_properties(${test} PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_PROC_BIND=false" TIMEOUT 300
+      ${SEGFORCE_DEVICE_TEST_LOCK})
   endif()
 endfunction()
 

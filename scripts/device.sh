@@ -24,8 +24,8 @@
 #                                  Switches (environment): SEGFORCE_DEADLINE (s, 570),
 #                                  SEGFORCE_BATCHES ("64 256": batches of 1e4 systems),
 #                                  SEGFORCE_TESTS (1) / SEGFORCE_TESTS_FIRST (0) /
-#                                  SEGFORCE_TEST_TIMEOUT (300), SEGFORCE_TEST_JOBS (2: more
-#                                  processes time-share one card), SEGFORCE_NCU (0),
+#                                  SEGFORCE_TEST_TIMEOUT (300), SEGFORCE_TEST_JOBS (2; the
+#                                  tests hold one device lock and run one at a time), SEGFORCE_NCU (0),
 #                                  SEGFORCE_SAVE_BUILD (0), SEGFORCE_SKIP_BUILD (0),
 #                                  SEGFORCE_CAMPAIGN (0: 1 runs the Fig. 3a batch benchmark
 #                                  of bench/README.md, batched and one by one, after the build;

@@ -19,9 +19,11 @@ add_dependencies(segforce_tests determinism_probe segforce)
 # spinning OpenMP barriers slow a shared CI core down by 10-50x when anything else runs.
 # PRE_TEST discovery: a cross-compiled (CUDA) build never runs the binary at build time.
 gtest_discover_tests(segforce_tests DISCOVERY_MODE PRE_TEST TEST_SUFFIX ".t2"
-  PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" TIMEOUT 600)
+  PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" TIMEOUT 600
+             ${SEGFORCE_DEVICE_TEST_LOCK})
 gtest_discover_tests(segforce_tests DISCOVERY_MODE PRE_TEST TEST_SUFFIX ".t1"
-  PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" TIMEOUT 600)
+  PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" TIMEOUT 600
+             ${SEGFORCE_DEVICE_TEST_LOCK})
 
 # The files segforce writes, read without segforce (docs/output-format.md): h5py and xml.etree
 # with Debian's python3 (h5py, numpy), and ParaView's XDMF readers when pvpython is installed
@@ -38,7 +40,7 @@ if(SEGFORCE_PYTHON3 AND _segforce_h5py EQUAL 0)
       COMMAND ${SEGFORCE_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/output_files.py $<TARGET_FILE:segforce>
               ${CMAKE_CURRENT_BINARY_DIR}/output_files_t${_t})
     set_tests_properties(OutputFiles.H5pyAndXdmfSchema.t${_t} PROPERTIES TIMEOUT 600
-      ENVIRONMENT "OMP_NUM_THREADS=${_t};OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE")
+      ENVIRONMENT "OMP_NUM_THREADS=${_t};OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" ${SEGFORCE_DEVICE_TEST_LOCK})
   endforeach()
   add_test(NAME Scripts.CombineReplicasInverseVarianceMean
     COMMAND ${SEGFORCE_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/combine_replicas_test.py
@@ -53,5 +55,5 @@ if(SEGFORCE_PVPYTHON)
     COMMAND ${SEGFORCE_PVPYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/xdmf_paraview.py $<TARGET_FILE:segforce>
             ${CMAKE_CURRENT_BINARY_DIR}/xdmf_paraview)
   set_tests_properties(OutputFiles.ParaViewReadsXdmf PROPERTIES TIMEOUT 600
-    ENVIRONMENT "OMP_NUM_THREADS=1;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE")
+    ENVIRONMENT "OMP_NUM_THREADS=1;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" ${SEGFORCE_DEVICE_TEST_LOCK})
 endif()
