@@ -18,7 +18,8 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 . "$root/bench/timed_campaign.sh"
 mkdir -p "$out"
 b=${SEGFORCE_AB_B:-$root/build/cuda/segforce}
-if [ -x "$tarball" ] && [ ! -d "$tarball" ]; then
+[ -f "$tarball" ] || { echo "ab_campaign.sh: A, $tarball, is neither an executable nor a tarball" >&2; exit 2; }
+if [ -x "$tarball" ]; then
   a=$tarball
 else
   base=${SEGFORCE_AB_BASE:-/tmp/segforce-base}

@@ -76,47 +76,62 @@ case "$cmd" in
   prebuild)
     # The CUDA build compiles without a GPU (CI does it); sm_90 code built here runs on the H100
     # and H200. The GPU machines seen so far run a newer distribution (Ubuntu 24.04, glibc 2.39),
-    # so their own C library and libstdc++ (both backward compatible) are used, and every other
-    # library the binaries load travels with them.
+    # so their own C library, libstdc++ and libgcc_s (backward compatible) are used, and every
+    # other library the binaries load travels with them. A REF is built with this tree's Kokkos
+    # (scripts/setup.sh and its patches as they are here), so that an A/B differs only in
+    # segforce's own code.
     name=${1:?prebuild NAME [REF]}
     ref=${2:-}
-    case "$name" in *[!A-Za-z0-9_.-]*) echo "prebuild: NAME in letters, digits, '.', '_', '-'" >&2; exit 2 ;; esac
+    case "$name" in
+      [.-]*|*[!A-Za-z0-9_.-]*) echo "prebuild: NAME in letters, digits, '.', '_', '-', not starting with '.' or '-'" >&2; exit 2 ;;
+    esac
     src=$root
     if [ -n "$ref" ]; then
-      commit=$(git rev-parse --short=12 "$ref")
+      commit=$(git rev-parse --short=12 "$ref^{commit}")
       src=${TMPDIR:-/tmp}/segforce-prebuild-$name
       rm -rf "$src"
       mkdir -p "$src"
       git archive "$ref" | tar -x -C "$src"
+      stamp=$commit  # the copy has no git history
     else
       "$0" stamp >/dev/null
       commit=$(cat "$bundle/commit")
+      stamp=  # empty: CMake stamps the checkout's own commit (and clears an override left in its cache)
     fi
     export SEGFORCE_JOBS=${SEGFORCE_JOBS:-$(nproc)}
     scripts/setup.sh --cuda >/dev/null
     wrapper="$(scripts/setup.sh --cuda --print-prefix)/bin/nvcc_wrapper"
-    (cd "$src" && cmake --preset cuda -DSEGFORCE_GIT_COMMIT_OVERRIDE="$commit" -DCMAKE_CXX_COMPILER="$wrapper" \
+    (cd "$src" && cmake --preset cuda -DSEGFORCE_GIT_COMMIT_OVERRIDE="$stamp" -DCMAKE_CXX_COMPILER="$wrapper" \
       -DSEGFORCE_BENCH=ON >/dev/null &&
       cmake --build build/cuda -j "$SEGFORCE_JOBS" --target segforce segforce_bench segforce_bench_phase_b)
-    dest=$bundle/prebuilt/$name
-    rm -rf "$dest"
+    stage=$(mktemp -d)
+    trap 'rm -rf "$stage"' EXIT
+    dest=$stage/$name
     mkdir -p "$dest/lib"
     cp "$src/build/cuda/segforce" "$src/build/cuda/bench/segforce_bench" "$src/build/cuda/bench/segforce_bench_phase_b" "$dest/"
+    # libcuda.so.1 is the driver's: not found here (no GPU), found there. Anything else not found
+    # would be missing there too.
+    missing=$(for exe in "$dest"/segforce*; do ldd "$exe"; done | awk '/not found/ && $1 != "libcuda.so.1" {print $1}' | sort -u)
+    [ -z "$missing" ] || { echo "prebuild: libraries not found here: $missing" >&2; exit 1; }
     for exe in "$dest"/segforce*; do
       ldd "$exe" | awk '/=> \//{print $3}'
     done | sort -u | while read -r lib; do
       case "$(basename "$lib")" in
-        libc.so*|libm.so*|libpthread.so*|libdl.so*|librt.so*|libresolv.so*|libutil.so*|libnsl.so*|libanl.so*|ld-linux*) ;;
-        libstdc++.so*|libgcc_s.so*|libcuda.so*) ;;
+        libc.so*|libm.so*|libmvec.so*|libpthread.so*|libdl.so*|librt.so*|libresolv.so*|libutil.so*|libnsl.so*) ;;
+        libanl.so*|libnss_*|libthread_db*|libBrokenLocale*|libc_malloc_debug*|libmemusage*|libpcprofile*) ;;
+        ld-linux*|libstdc++.so*|libgcc_s.so*|libcuda.so*) ;;
         *) cp -L "$lib" "$dest/lib/" ;;
       esac
     done
     echo "$commit" >"$dest/commit"
-    tar -cJf "$bundle/prebuilt-$name.tar.xz" -C "$bundle/prebuilt" "$name"
+    tar -cJf "$bundle/prebuilt-$name.tar.xz" -C "$stage" "$name"
     echo "[device] $bundle/prebuilt-$name.tar.xz: $commit, $(du -h "$bundle/prebuilt-$name.tar.xz" | cut -f1)" \
       "($(ls "$dest/lib" | wc -l) libraries)"
     ;;
   unpack)
+    # Each binary is checked by a run that loads every library it needs: --version for segforce
+    # (answered before Kokkos or the device start, so the driver is not checked here), --help for
+    # the benches.
     mkdir -p "$bundle/prebuilt"
     for t in "$bundle"/prebuilt-*.tar.xz; do
       [ -f "$t" ] || { echo "unpack: no $bundle/prebuilt-*.tar.xz" >&2; exit 1; }
@@ -130,6 +145,9 @@ case "$cmd" in
         printf '#!/bin/sh\nd=$(dirname "$(readlink -f "$0")")\nLD_LIBRARY_PATH="$d/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}" exec "$d/.%s" "$@"\n' \
           "$exe" >"$d/$exe"
         chmod +x "$d/$exe"
+        flag=--help
+        [ "$exe" = segforce ] && flag=--version
+        v=$("$d/$exe" "$flag" 2>&1) || { echo "unpack: $d/$exe $flag failed:" >&2; echo "$v" | tail -5 >&2; exit 1; }
       done
       echo "[device] $d: $("$d/segforce" --version 2>&1 | head -1)"
     done
@@ -254,7 +272,7 @@ case "$cmd" in
     [ "${SEGFORCE_TESTS_FIRST:-0}" = 1 ] || run_tests
     ;;
   *)
-    sed -n '2,19p' "$0"
+    awk 'NR > 1 && /^set -euo/ {exit} NR > 1' "$0"
     exit 2
     ;;
 esac

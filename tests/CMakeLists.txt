@@ -15,14 +15,17 @@ add_executable(determinism_probe determinism_probe.cpp)
 target_link_libraries(determinism_probe PRIVATE segforce_core segforce_warnings)
 add_dependencies(segforce_tests determinism_probe segforce)
 
-# Every test runs twice on the default backend: with 2 threads and with 1. Passive waiting:
-# spinning OpenMP barriers slow a shared CI core down by 10-50x when anything else runs.
+# Every test runs twice on the default backend: with 2 threads and with 1. OpenMP's default
+# (spinning) wait: passive waiting ran the 2-thread tests at half the speed on an idle 2-core
+# machine (2026-12-25), and ctest runs one test at a time (the cpu test preset), so no core is
+# shared. Each property value is one word: gtest_discover_tests flattens its PROPERTIES into one
+# list, so a value that is itself a list ("A=1;B=2") would be cut into property names.
 # PRE_TEST discovery: a cross-compiled (CUDA) build never runs the binary at build time.
 gtest_discover_tests(segforce_tests DISCOVERY_MODE PRE_TEST TEST_SUFFIX ".t2"
-  PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=2;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" TIMEOUT 600
+  PROPERTIES ENVIRONMENT OMP_NUM_THREADS=2 ENVIRONMENT_MODIFICATION OMP_PROC_BIND=set:false TIMEOUT 600
              ${SEGFORCE_DEVICE_TEST_LOCK})
 gtest_discover_tests(segforce_tests DISCOVERY_MODE PRE_TEST TEST_SUFFIX ".t1"
-  PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;OMP_PROC_BIND=false;OMP_WAIT_POLICY=PASSIVE" TIMEOUT 600
+  PROPERTIES ENVIRONMENT OMP_NUM_THREADS=1 ENVIRONMENT_MODIFICATION OMP_PROC_BIND=set:false TIMEOUT 600
              ${SEGFORCE_DEVICE_TEST_LOCK})
 
 # The files segforce writes, read without segforce (docs/output-format.md): h5py and xml.etree
