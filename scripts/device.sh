@@ -12,12 +12,12 @@
 #   scripts/device.sh prebuild NAME [REF]
 #                                  (here) builds the CUDA binaries (segforce and the two benches)
 #                                  of REF (a commit; default: this tree) and packs them with the
-#                                  shared libraries they load, but for the C library, libstdc++
-#                                  and the driver, into .device/prebuilt-NAME.tar.xz; a device
-#                                  call then skips its 3-4 minute build (see "unpack")
+#                                  shared libraries they load, but for the C library, libstdc++,
+#                                  libgcc_s and the driver, into .device/prebuilt-NAME.tar.xz; a
+#                                  device call then skips its 3-4 minute build (see "unpack")
 #   scripts/device.sh unpack       (there) unpacks every .device/prebuilt-*.tar.xz into
-#                                  .device/prebuilt/NAME/ and checks that each segforce starts
-#                                  (prints its --version); run .device/prebuilt/NAME/segforce
+#                                  .device/prebuilt/NAME/ and fails unless each binary starts
+#                                  (--version, --help); run .device/prebuilt/NAME/segforce
 #   scripts/device.sh bench OUT    benchmarks, JSON records into OUT
 #   scripts/device.sh all OUT [SIZES]  build, benchmarks (packing at each size, default
 #                                  1e4 1e5 1e6), then the tests; logs and JSON into OUT.
