@@ -18,6 +18,13 @@
 #   scripts/device.sh unpack       (there) unpacks every .device/prebuilt-*.tar.xz into
 #                                  .device/prebuilt/NAME/ and fails unless each binary starts
 #                                  (--version, --help); run .device/prebuilt/NAME/segforce
+#   scripts/device.sh ab OUT [ROUNDS] [FILE...]
+#                                  (there) one call's A/B of two prebuilt binaries: unpack, then
+#                                  bench/ab_campaign.sh with A = .device/prebuilt/base/segforce and
+#                                  B = .device/prebuilt/head/segforce (SEGFORCE_AB_A, SEGFORCE_AB_B
+#                                  override), ROUNDS (2) rounds of each FILE
+#                                  (bench/campaign_fig3a_all.toml), cut at SEGFORCE_DEADLINE (570 s);
+#                                  the runs' logs and a summary into OUT (at most 8 files there)
 #   scripts/device.sh bench OUT    benchmarks, JSON records into OUT
 #   scripts/device.sh all OUT [SIZES]  build, benchmarks (packing at each size, default
 #                                  1e4 1e5 1e6), then the tests; logs and JSON into OUT.
@@ -151,6 +158,29 @@ case "$cmd" in
       done
       echo "[device] $d: $("$d/segforce" --version 2>&1 | head -1)"
     done
+    ;;
+  ab)
+    out=${1:?ab OUT [ROUNDS] [FILE...]}
+    rounds=${2:-2}
+    shift $(($# < 2 ? $# : 2))
+    files=("$@")
+    [ ${#files[@]} -gt 0 ] || files=(bench/campaign_fig3a_all.toml)
+    mkdir -p "$out"
+    t0=$(date +%s)
+    (nvidia-smi || true) >"$out/device.txt" 2>&1
+    if ls "$bundle"/prebuilt-*.tar.xz >/dev/null 2>&1; then "$0" unpack | tee -a "$out/summary.txt"; fi
+    a=${SEGFORCE_AB_A:-$bundle/prebuilt/base/segforce}
+    b=${SEGFORCE_AB_B:-$bundle/prebuilt/head/segforce}
+    left=$((${SEGFORCE_DEADLINE:-570} - $(date +%s) + t0))
+    # ab_campaign.sh writes <file>-<a|b>-<round>.log: 2 x ROUNDS x files of them, the summary
+    # and device.txt must stay within the 8 files a call brings back.
+    logs=$((2 * rounds * ${#files[@]}))
+    [ "$logs" -le 6 ] || { echo "ab: $logs logs would not all come back (at most 6): fewer rounds or files" >&2; exit 2; }
+    rc=0
+    SEGFORCE_AB_B=$b timeout "$left" bench/ab_campaign.sh "$a" "$out" "$rounds" "${files[@]}" 2>&1 |
+      tee -a "$out/summary.txt" || rc=$?
+    echo "ab: done at $(($(date +%s) - t0)) s (rc $rc; 124: cut at the deadline)" | tee -a "$out/summary.txt"
+    exit "$rc"
     ;;
   bench)
     out=${1:-bench-out}
