@@ -118,11 +118,10 @@ case "$cmd" in
     cp "$src/build/cuda/segforce" "$src/build/cuda/bench/segforce_bench" "$src/build/cuda/bench/segforce_bench_phase_b" "$dest/"
     # libcuda.so.1 is the driver's: not found here (no GPU), found there. Anything else not found
     # would be missing there too.
-    missing=$(for exe in "$dest"/segforce*; do ldd "$exe"; done | awk '/not found/ && $1 != "libcuda.so.1" {print $1}' | sort -u)
+    deps=$(for exe in "$dest"/segforce*; do ldd "$exe"; done)
+    missing=$(awk '/not found/ && $1 != "libcuda.so.1" {print $1}' <<<"$deps" | sort -u)
     [ -z "$missing" ] || { echo "prebuild: libraries not found here: $missing" >&2; exit 1; }
-    for exe in "$dest"/segforce*; do
-      ldd "$exe" | awk '/=> \//{print $3}'
-    done | sort -u | while read -r lib; do
+    awk '/=> \//{print $3}' <<<"$deps" | sort -u | while read -r lib; do
       case "$(basename "$lib")" in
         libc.so*|libm.so*|libmvec.so*|libpthread.so*|libdl.so*|librt.so*|libresolv.so*|libutil.so*|libnsl.so*) ;;
         libanl.so*|libnss_*|libthread_db*|libBrokenLocale*|libc_malloc_debug*|libmemusage*|libpcprofile*) ;;
@@ -155,8 +154,9 @@ case "$cmd" in
         flag=--help
         [ "$exe" = segforce ] && flag=--version
         v=$("$d/$exe" "$flag" 2>&1) || { echo "unpack: $d/$exe $flag failed:" >&2; echo "$v" | tail -5 >&2; exit 1; }
+        if [ "$exe" = segforce ]; then version=$(head -1 <<<"$v"); fi
       done
-      echo "[device] $d: $("$d/segforce" --version 2>&1 | head -1)"
+      echo "[device] $d: $version"
     done
     ;;
   ab)

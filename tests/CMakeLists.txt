@@ -17,7 +17,7 @@ add_dependencies(segforce_tests determinism_probe segforce)
 
 # Every test runs twice on the default backend: with 2 threads and with 1. OpenMP's default
 # (spinning) wait: passive waiting ran the 2-thread tests at half the speed on an idle 2-core
-# machine (2026-12-25), and ctest runs one test at a time (the cpu test preset), so no core is
+# machine (bench/RESULTS.md, session 20), and ctest runs one test at a time (the cpu test preset), so no core is
 # shared. Each property value is one word: gtest_discover_tests flattens its PROPERTIES into one
 # list, so a value that is itself a list ("A=1;B=2") would be cut into property names.
 # PRE_TEST discovery: a cross-compiled (CUDA) build never runs the binary at build time.
