@@ -146,9 +146,6 @@ class Engine {
   std::vector<Vec3> rigid_force() const;
   // The same for the particles of any mobility (FROZEN: the bottom wall), N.
   std::vector<Vec3> wall_force(Mobility which) const;
-  // Its kernels only, into the plan's scratch (step() reads the lid's later). Public because
-  // nvcc refuses a device lambda in a private member function.
-  void launch_wall_force(Mobility which) const;
   // Positions of the FLAG_TETHERED particle of each system (NaN when it has none).
   std::vector<Vec3> tethered_position() const;
   // Checks diagnostics against the overlap and finiteness limits; throws with the particle
@@ -252,6 +249,7 @@ class Engine {
   ScalarView worst_dev_;
   decltype(Kokkos::create_mirror_view(ScalarView())) worst_host_;
   bool gated() const { return config_.gated_forces && !pair_rows(); }
+  void launch_wall_force(Mobility which) const;
   // The lid's force read by the last step, valid while forces_gen_ (every force evaluation and
   // restore counts one) is the one it was read at; rigid_wanted_: rigid_force() was called since.
   long forces_gen_ = 0;
