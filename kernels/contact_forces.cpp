@@ -2,8 +2,6 @@
 
 #include "kernels/integrate.hpp"
 
-#include <stdexcept>
-
 namespace segforce {
 
 namespace {
@@ -85,11 +83,6 @@ struct GatherForces {
   bool kick = false;
   Vec3View v_out, w_out;
   ScalarView inertia;
-  // The gate (compute_forces): with `gated`, every row returns at once, writing nothing, when
-  // gate(0) > 1 (kick_drift's rebuild test, Engine::step's forces launched before its result is read).
-  bool gated = false;
-  ScalarView gate;
-  KOKKOS_INLINE_FUNCTION bool closed() const { return gated && gate(0) > 1.0; }
 
   // Slot k of i in (slots, springs), the list's or the sliced rows': adds the pair's force and
   // torque on i (nothing for a pair apart or wall against wall) and advances the spring.
@@ -128,7 +121,6 @@ struct GatherForces {
   }
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
-    if (closed()) return;
     const Side a = law.side(i);
     if (a.r > law.geom(a.sys).r_large) return;  // GatherLarge
     Vec3 force, torque;
@@ -148,7 +140,6 @@ struct SlicedGather {
   SlicedRows::SpringView hist;
 
   KOKKOS_INLINE_FUNCTION void operator()(index_t i) const {
-    if (g.closed()) return;
     const Side a = g.law.side(i);
     if (a.r > g.law.geom(a.sys).r_large) return;  // GatherLarge
     constexpr slot_t W = SlicedRows::kWidth;
@@ -173,7 +164,6 @@ struct GatherLarge {
   IndexView large_idx;
 
   KOKKOS_INLINE_FUNCTION void operator()(const Team& team) const {
-    if (g.closed()) return;  // the same value on every thread of the team: none waits at a barrier
     const index_t i = large_idx(team.league_rank());
     const Side a = g.law.side(i);
     Scratch tile(team.team_scratch(0), kTile);
@@ -519,7 +509,7 @@ void springs_from_slices(const NeighborList& list, const SlicedRows& rows) {
 bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
                     const GeometryView& geom, const ControlView& control, const ForceParams& params,
                     bool advance_springs, const PairBuffer* pairs, bool fuse_kick, const Vec3View& v_out,
-                    const Vec3View& w_out, const SlicedRows* sliced, const ScalarView& gate) {
+                    const Vec3View& w_out, const SlicedRows* sliced) {
   const PairLaw law{state.x,        state.v,        state.w,      state.radius, state.mass,
                     state.material, state.mobility, state.system, geom,         params.materials};
   auto x = state.x;
@@ -536,9 +526,6 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
   const bool advance = advance_springs;
 
   const index_t n = state.size();
-  const bool gated = gate.extent(0) > 0;
-  if (gated && pairs != nullptr)
-    throw std::invalid_argument("compute_forces: a gate is for the gather and sliced schemes only");
   if (pairs == nullptr) {
     const bool kick = fuse_kick && static_cast<index_t>(v_out.extent(0)) == n &&
                       static_cast<index_t>(w_out.extent(0)) == n;
@@ -546,7 +533,7 @@ bool compute_forces(const ParticleState& state, const NeighborList& list, const 
     const auto run = [&](auto sync, auto adv) {  // std::integral_constant<bool, ...>: the kernel's flags
       gather_forces(GatherForces<decltype(sync)::value, decltype(adv)::value>{law, offset, idx, hist, f, t, mobility,
                                                                              flags, control, kick, v_out, w_out,
-                                                                             inertia, gated, gate},
+                                                                             inertia},
                     n, bins, sliced);
     };
     if (params.synchronised && advance)

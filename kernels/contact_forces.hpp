@@ -151,15 +151,11 @@ struct ForceParams {
 // scheme sums with a team each. `sliced` (with `pairs` null): the sliced scheme, the gather
 // kernel over rows laid out by SlicedRows::build for this list, whose springs it reads and
 // advances there (the large rows' in list.xi).
-// `gate` (gather and sliced only; std::invalid_argument with `pairs`): when it is not empty, the
-// kernels read gate(0) on the device and, if it is above 1, return at once and write nothing (no
-// force, spring or kicked velocity), as if not launched. Engine::step launches the forces so
-// before the host has read kick_drift's rebuild test (kernels/integrate.hpp), which it writes there.
 bool compute_forces(const ParticleState& state, const NeighborList& list, const CellBins& bins,
                     const GeometryView& geom, const ControlView& control, const ForceParams& params,
                     bool advance_springs = true, const PairBuffer* pairs = nullptr, bool fuse_kick = false,
                     const Vec3View& v_out = Vec3View(), const Vec3View& w_out = Vec3View(),
-                    const SlicedRows* sliced = nullptr, const ScalarView& gate = ScalarView());
+                    const SlicedRows* sliced = nullptr);
 
 // Reduced mass of a pair: the mobile particle's mass against a frozen or rigid partner.
 KOKKOS_INLINE_FUNCTION double pair_mass(double mi, double mj, std::uint8_t mob_i, std::uint8_t mob_j) {

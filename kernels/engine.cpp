@@ -288,12 +288,9 @@ Engine::Engine(const EngineConfig& config, const MaterialTable& materials, const
   frozen_plan_ = ReductionPlan::make(frozen_ranges);
   tether_plan_ = ReductionPlan::make(tether_ranges);
 
-  worst_dev_ = ScalarView("segforce::Engine::worst", 1);
-  worst_host_ = Kokkos::create_mirror_view(worst_dev_);
   rebuild();
   compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/false, pair_buffer(),
                  /*fuse_kick=*/false, Vec3View(), Vec3View(), sliced_rows());
-  ++forces_gen_;
 }
 
 void Engine::push_controls() {
@@ -335,39 +332,11 @@ void Engine::reset_frames() {
 }
 
 void Engine::step() {
-  const auto forces = [&](const ScalarView& gate) {
-    return compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true,
-                          pair_buffer(), /*fuse_kick=*/true, v_next_, w_next_, sliced_rows(), gate);
-  };
-  bool kicked;
-  const bool prefetch = gated() && rigid_wanted_;
-  rigid_wanted_ = false;
-  if (gated()) {
-    // The forces (and the lid's sum) go into the queue behind kick_drift; they run only if its
-    // test stays at most 1. One wait: the test's copy, after which the lid's sum is there too.
-    kick_drift(state_, geom_, control_, bins_.x_build, frames_, frame_read_, drift_scratch_, worst_dev_);
-    frame_read_ ^= 1;
-    kicked = forces(worst_dev_);
-    if (prefetch) launch_wall_force(RIGID);
-    Kokkos::deep_copy(worst_host_, worst_dev_);
-    if (worst_host_(0) > 1.0) {  // the gated kernels wrote nothing: rebuild, then the forces
-      rebuild();
-      kicked = forces(ScalarView());
-      if (prefetch) launch_wall_force(RIGID);
-    }
-  } else {
-    const double worst = kick_drift(state_, geom_, control_, bins_.x_build, frames_, frame_read_, drift_scratch_);
-    frame_read_ ^= 1;
-    if (worst > 1.0) rebuild();  // some system has moved past its skin
-    kicked = forces(ScalarView());
-  }
-  ++forces_gen_;
-  if (prefetch) {
-    rigid_cache_.clear();
-    for (const auto& v : fetch_reduced<3>(rigid_plan_)) rigid_cache_.emplace_back(v[0], v[1], v[2]);
-    rigid_cache_gen_ = forces_gen_;
-  }
-  if (!kicked) {
+  const double worst = kick_drift(state_, geom_, control_, bins_.x_build, frames_, frame_read_, drift_scratch_);
+  frame_read_ ^= 1;
+  if (worst > 1.0) rebuild();  // some system has moved past its skin
+  if (!compute_forces(state_, list_, bins_, geom_, control_, force_params_, /*advance_springs=*/true, pair_buffer(),
+                      /*fuse_kick=*/true, v_next_, w_next_, sliced_rows())) {
     kick(state_, geom_);
   } else if (!pair_rows()) {  // the gather scheme kicked into the other velocity buffers
     std::swap(state_.v, v_next_);
@@ -375,12 +344,6 @@ void Engine::step() {
   }
   if (pair_rows() || sliced()) springs_in_slots_ = false;
   ++step_;
-}
-
-std::vector<Vec3> Engine::rigid_force() const {
-  rigid_wanted_ = true;
-  if (rigid_cache_gen_ == forces_gen_) return rigid_cache_;
-  return wall_force(RIGID);
 }
 
 std::vector<Diagnostics> Engine::diagnostics() const {
@@ -480,21 +443,13 @@ std::string Engine::check(const std::vector<Diagnostics>& d) const {
 }
 
 std::vector<Vec3> Engine::wall_force(Mobility which) const {
-  launch_wall_force(which);
-  const ReductionPlan& plan = which == RIGID ? rigid_plan_ : (which == FROZEN ? frozen_plan_ : all_plan_);
-  std::vector<Vec3> out;
-  for (const auto& v : fetch_reduced<3>(plan)) out.emplace_back(v[0], v[1], v[2]);
-  return out;
-}
-
-void Engine::launch_wall_force(Mobility which) const {
   auto f = state_.f;
   auto mobility = state_.mobility;
   const std::uint8_t want = which;
   // The plan covers the gid span of that mobility (contiguous when the builder made it so);
   // the mask keeps the sum right when it is not.
   const ReductionPlan& plan = which == RIGID ? rigid_plan_ : (which == FROZEN ? frozen_plan_ : all_plan_);
-  launch_reduce_systems<3>(plan, index_of_gid_, {Op::Sum, Op::Sum, Op::Sum},
+  auto r = reduce_systems<3>(plan, index_of_gid_, {Op::Sum, Op::Sum, Op::Sum},
                              KOKKOS_LAMBDA(index_t i, double(&acc)[3]) {
                                // Branch-free, so that the loads of several particles can be in
                                // flight (sum_chunk); a sum that starts at +0.0 never becomes
@@ -505,6 +460,9 @@ void Engine::launch_wall_force(Mobility which) const {
                                  acc[a] += on ? fa : 0.0;
                                }
                              });
+  std::vector<Vec3> out;
+  for (auto& v : r) out.emplace_back(v[0], v[1], v[2]);
+  return out;
 }
 
 std::vector<Vec3> Engine::tethered_position() const {
@@ -820,7 +778,6 @@ void Engine::restore(const EngineState& st) {
   }
   step_ = st.step;
   rebuilds_ = st.rebuilds;
-  ++forces_gen_;  // the saved forces are in: a lid's force read before is not theirs
   controls_host_ = st.controls;
   push_controls();
   // The wall's displacement since that rebuild (rebuild() set it to zero).
@@ -854,8 +811,7 @@ std::size_t Engine::device_bytes() const {
   return state_bytes(state_) + state_bytes(scratch_) + list_bytes(list_) + list_bytes(old_list_) + pairs_.bytes() + rows_.bytes() +
          bytes(bins_.cell_start) + bytes(bins_.cell_of) + bytes(bins_.order) + bytes(bins_.large_prefix) +
          bytes(bins_.large_idx) + bytes(bins_.x_build) + bytes(bins_.cell_count) + bytes(bins_.rank) + bytes(bins_.rows) + bytes(bins_.row_keys) +
-         bytes(index_of_gid_) + bytes(index_of_key_) + bytes(frames_) + bytes(v_next_) + bytes(w_next_) + bytes(drift_scratch_) +
-         bytes(worst_dev_);
+         bytes(index_of_gid_) + bytes(index_of_key_) + bytes(frames_) + bytes(v_next_) + bytes(w_next_) + bytes(drift_scratch_);
 }
 
 }  // namespace segforce

@@ -34,11 +34,6 @@ struct EngineConfig {
   // Either way the list holds every touching pair and the trajectory is the same; the frame
   // rebuilds a sheared cell less often.
   bool sheared_frame = true;
-  // Gather and sliced schemes: each step launches its forces before it has read kick_drift's
-  // rebuild test, gated on it on the device (compute_forces), and reads the test together with
-  // the lid's force (rigid_force), one wait for the device a step instead of two. false: the
-  // test is read first (the other schemes always). The trajectory is the same bits either way.
-  bool gated_forces = true;
 };
 
 struct ParticleSpec {
@@ -138,12 +133,8 @@ class Engine {
   void push_controls();
 
   std::vector<Diagnostics> diagnostics() const;
-  // Sum of contact forces on the RIGID particles of each system (the top wall's load), N. A call
-  // asks the next step() to launch this sum after its forces and to read it with its rebuild test
-  // (EngineConfig::gated_forces); a call after that step returns what it read, the same bits as
-  // summing then. (Forces are only written by step() and restore(); the sum is not redone for a
-  // caller that writes state().f itself.)
-  std::vector<Vec3> rigid_force() const;
+  // Sum of contact forces on the RIGID particles of each system (the top wall's load), N.
+  std::vector<Vec3> rigid_force() const { return wall_force(RIGID); }
   // The same for the particles of any mobility (FROZEN: the bottom wall), N.
   std::vector<Vec3> wall_force(Mobility which) const;
   // Positions of the FLAG_TETHERED particle of each system (NaN when it has none).
@@ -245,17 +236,6 @@ class Engine {
   int frame_read_ = 0;
   ScalarView drift_scratch_;  // kick_drift's per-team maxima (sized there)
   Vec3View v_next_, w_next_;  // gather scheme: the kicked velocities, swapped with state_.v, .w each step
-  // Gated steps (EngineConfig::gated_forces): kick_drift's rebuild test on the device and its host copy.
-  ScalarView worst_dev_;
-  decltype(Kokkos::create_mirror_view(ScalarView())) worst_host_;
-  bool gated() const { return config_.gated_forces && !pair_rows(); }
-  void launch_wall_force(Mobility which) const;
-  // The lid's force read by the last step, valid while forces_gen_ (every force evaluation and
-  // restore counts one) is the one it was read at; rigid_wanted_: rigid_force() was called since.
-  long forces_gen_ = 0;
-  mutable long rigid_cache_gen_ = -1;
-  mutable bool rigid_wanted_ = false;
-  mutable std::vector<Vec3> rigid_cache_;
   void reset_frames();     // at each rebuild: D = 0, H from the new rebuild positions
   long step_ = 0, rebuilds_ = 0;
 };

@@ -3,8 +3,7 @@
 namespace segforce {
 
 double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control,
-                  const Vec3View& x_build, const DriftFrameView& frames, int parity, ScalarView& block_worst,
-                  const ScalarView& worst_out) {
+                  const Vec3View& x_build, const DriftFrameView& frames, int parity, ScalarView& block_worst) {
   auto x = state.x;
   auto v = state.v;
   auto w = state.w;
@@ -78,19 +77,6 @@ double kick_drift(const ParticleState& state, const GeometryView& geom, const Co
         }, Kokkos::Max<double>(team_worst));
         Kokkos::single(Kokkos::PerTeam(team), [&]() { bw(team.league_rank()) = team_worst; });
       });
-  if (worst_out.extent(0) > 0) {  // the teams' maximum into worst_out(0), on the device: nothing waits
-    using Team = Kokkos::TeamPolicy<ExecSpace>::member_type;
-    auto out = worst_out;
-    Kokkos::parallel_for(
-        "segforce::kick_drift::blocks", team_policy(1), KOKKOS_LAMBDA(const Team& team) {
-          double worst = 0;
-          Kokkos::parallel_reduce(Kokkos::TeamThreadRange(team, league), [&](index_t b, double& m) {
-            if (bw(b) > m) m = bw(b);
-          }, Kokkos::Max<double>(worst));
-          Kokkos::single(Kokkos::PerTeam(team), [&]() { out(0) = worst; });
-        });
-    return -1.0;
-  }
   double result = 0;
   Kokkos::parallel_reduce(
       "segforce::kick_drift::blocks", Kokkos::RangePolicy<ExecSpace>(0, league),

@@ -43,13 +43,10 @@ using DriftFrameView = Kokkos::View<DriftFrame*, MemSpace>;
 // single RangePolicy reduction was a grid of at most one block per thread of a block (Kokkos 3.4's
 // CUDA reduction), too few threads in flight to stream the state (2.6x the time of kick on an
 // H200; bench/RESULTS.md, "Where phase B's time goes").
-// With `worst_out` (not empty), the result goes to worst_out(0) on the device instead, the call
-// returns -1 without waiting for the kernels, and the host reads it when it needs it (Engine::step
-// launches the forces first, gated on it: compute_forces). The maximum is the same bits both ways.
 constexpr int kDriftTeam = 256;
 double kick_drift(const ParticleState& state, const GeometryView& geom, const ControlView& control,
                   const Vec3View& x_build, const DriftFrameView& frames, int parity,
-                  ScalarView& block_worst, const ScalarView& worst_out = ScalarView());
+                  ScalarView& block_worst);
 
 // v += dt/2 a, w += dt/2 alpha with the new forces, dt each particle's system's.
 void kick(const ParticleState& state, const GeometryView& geom);

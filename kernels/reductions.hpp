@@ -100,11 +100,9 @@ struct ChunkTree {
 
 // f(i, double (&acc)[NV]) folds particle i into acc (add for Sum columns; for Max columns it
 // should write max(acc, value)). `index_of_gid` maps a gid to its current index.
-// reduce_systems = launch_reduce_systems (the kernels, into the plan's scratch; returns at once on
-// a device) + fetch_reduced (waits for them, copies the S x NV results to the host): Engine::step
-// launches the lid's force and reads it together with its rebuild test.
 template <int NV, class F>
-void launch_reduce_systems(const ReductionPlan& plan, const IndexView& index_of_gid, std::array<Op, NV> ops, F f) {
+std::vector<std::array<double, NV>> reduce_systems(const ReductionPlan& plan, const IndexView& index_of_gid,
+                                                  std::array<Op, NV> ops, F f) {
   static_assert(NV >= 1 && NV <= kMaxReduceColumns, "reduce_systems: too many columns");
   Kokkos::Array<int, NV> is_max;
   for (int a = 0; a < NV; ++a) is_max[a] = ops[a] == Op::Max;
@@ -144,23 +142,12 @@ void launch_reduce_systems(const ReductionPlan& plan, const IndexView& index_of_
         "segforce::reduce_systems::systems", Kokkos::RangePolicy<ExecSpace>(0, plan.nsystems),
         KOKKOS_LAMBDA(index_t s) { t.result(s); });
   }
-}
-
-template <int NV>
-std::vector<std::array<double, NV>> fetch_reduced(const ReductionPlan& plan) {
   auto host = plan.out_host;
   Kokkos::deep_copy(host, plan.out_scratch);
   std::vector<std::array<double, NV>> r(plan.nsystems);
   for (index_t s = 0; s < plan.nsystems; ++s)
     for (int a = 0; a < NV; ++a) r[s][a] = host(s, a);
   return r;
-}
-
-template <int NV, class F>
-std::vector<std::array<double, NV>> reduce_systems(const ReductionPlan& plan, const IndexView& index_of_gid,
-                                                  std::array<Op, NV> ops, F f) {
-  launch_reduce_systems<NV>(plan, index_of_gid, ops, f);
-  return fetch_reduced<NV>(plan);
 }
 
 }  // namespace segforce

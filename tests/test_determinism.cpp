@@ -487,63 +487,6 @@ TEST(OrderKeys, ArePerSystemPermutationsByCellAndTravelWithCheckpoints) {
   EXPECT_THROW(e.restore(bad), std::invalid_argument);
 }
 
-// Gated steps (EngineConfig::gated_forces): a step puts its forces into the device's queue before
-// the host has read the rebuild test, the kernels skip themselves on the device when the test
-// says rebuild, and the lid's force is read with the test. Reference: the same engines with the
-// test read first and the lid's force summed when asked (gated_forces = false), the way steps ran
-// before. A host servo sets each lid's vertical speed from the force it reads before every step,
-// as the wall loading does (host/control), so a stale or wrong read moves the lid elsewhere; and
-// a gate that let the kernels run on a rebuild step would advance those springs twice. Both
-// gather-type schemes, three systems (a lid on two), 1500 steps with rebuilds; compared: every
-// read of the lid force, the rebuild counts and the saved states, bit for bit, and the gated
-// engine's read against a fresh sum of the same forces.
-TEST(GatedForces, EqualTheBlockingStepBitwiseWithAServoReadingTheLidEveryStep) {
-  for (const ForceScheme scheme : {ForceScheme::gather, ForceScheme::sliced}) {
-    SCOPED_TRACE(force_scheme_name(scheme));
-    const std::vector<SystemSpec> specs = {lidded_pile_system(), intruder_system(), lidded_pile_system()};
-    const MaterialTable mats({Material{5e7, 0.4, 0.8, 0.5}, Material{5e6, 0.3, 0.7, 0.3}});
-    EngineConfig cfg;
-    cfg.dt = 1e-5;
-    cfg.skin = 2e-4;
-    cfg.force_scheme = scheme;
-    ASSERT_TRUE(cfg.gated_forces);  // the default
-    Engine gated(cfg, mats, specs);
-    cfg.gated_forces = false;
-    Engine blocking(cfg, mats, specs);
-    auto servo = [](Engine& e, const std::vector<Vec3>& f) {
-      for (index_t s = 0; s < e.nsystems(); ++s) {
-        const double vz = -0.02 + 2.0 * f[s].z;  // m/s from N: the pile pushes the lid back up
-        e.control(s).rigid_velocity[2] = vz > 0.05 ? 0.05 : (vz < -0.05 ? -0.05 : vz);
-      }
-      e.push_controls();
-    };
-    long reads = 0, fresh = 0;
-    for (int step = 0; step < 1500; ++step) {
-      const std::vector<Vec3> fg = gated.rigid_force(), fb = blocking.rigid_force();
-      ASSERT_EQ(fg.size(), fb.size());
-      for (std::size_t s = 0; s < fg.size(); ++s)
-        ASSERT_EQ(std::memcmp(&fg[s], &fb[s], sizeof(Vec3)), 0) << "lid force of system " << s << " before step " << step;
-      reads += fg[0].z != 0;
-      if (step % 100 == 37) {  // the read is the sum of the forces there are now
-        const std::vector<Vec3> now = gated.wall_force(RIGID);
-        ASSERT_EQ(std::memcmp(now.data(), fg.data(), fg.size() * sizeof(Vec3)), 0) << "before step " << step;
-        ++fresh;
-      }
-      servo(gated, fg);
-      servo(blocking, fb);
-      gated.step();
-      blocking.step();
-    }
-    EXPECT_GT(reads, 500) << "the lid should be pressed on the pile for most steps";
-    EXPECT_EQ(fresh, 15);
-    EXPECT_EQ(gated.rebuild_count(), blocking.rebuild_count());
-    EXPECT_GT(gated.rebuild_count(), 5);
-    const EngineState a = gated.save(), b = blocking.save();
-    EXPECT_TRUE(test::same_bits(a, b));
-    EXPECT_GT(a.springs.size() / 3, 20u) << "too few contacts with history";
-  }
-}
-
 // Reference: the documented meaning of `automatic` (docs/case-format.md, numerics.force_scheme):
 // scatter on CPU builds, which is what the tests run on (OpenMP), gather on GPU builds (where
 // pair-once measured 2.5 times slower: bench/RESULTS.md); gather whenever asked.

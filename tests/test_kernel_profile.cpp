@@ -1,9 +1,8 @@
 // `segforce --profile` (host/run/kernel_profile.hpp): the per-kernel table must count what the
 // engine really launched and must not claim more time than went by.
 //
-// References: the engine's own counters (one contact-force launch per step, and a second on a step
-// that rebuilds: a gated step's first launch, which the device skips (EngineConfig::gated_forces);
-// Engine::rebuild_count for the rebuild region), and the wall clock (the fenced kernel times are disjoint intervals of
+// References: the engine's own counters (one contact-force launch per step, Engine::rebuild_count
+// for the rebuild region), and the wall clock (the fenced kernel times are disjoint intervals of
 // it, so their sum cannot exceed it).
 #include "host/run/kernel_profile.hpp"
 #include "tests/test_support.hpp"
@@ -30,23 +29,16 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
     KernelProfile profile;
     EXPECT_THROW(KernelProfile second, std::logic_error);
     const long steps = 400, inner = 150;
-    long rebuilt_inner = 0, rebuilt_outer = 0;  // by the steps (force_rebuild launches no forces)
     {
       ProfileRegion phase("test::phase");  // an outermost region, with the rebuild region inside
-      const long r = e.rebuild_count();
       e.run(inner);
-      rebuilt_inner = e.rebuild_count() - r;
       e.force_rebuild();
     }
-    const long r = e.rebuild_count();
     e.run(steps - inner);
-    rebuilt_outer = e.rebuild_count() - r;
     e.force_rebuild();
-    ASSERT_TRUE(e.config().gated_forces);
-    EXPECT_GE(rebuilt_inner, 1);
     const auto& k = profile.kernels();
     ASSERT_TRUE(k.count("segforce::compute_forces"));
-    EXPECT_EQ(k.at("segforce::compute_forces").count, steps + rebuilt_inner + rebuilt_outer);
+    EXPECT_EQ(k.at("segforce::compute_forces").count, steps);
     const auto& regions = profile.regions();
     ASSERT_TRUE(regions.count("segforce::Engine::rebuild"));
     EXPECT_EQ(regions.at("segforce::Engine::rebuild").count, e.rebuild_count() - rebuilds0);
@@ -74,7 +66,7 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
     // outside the phase is an outermost region of its own, which holds no force launch.
     const auto within = profile.kernels_within("test::phase");
     ASSERT_TRUE(within.count("segforce::compute_forces"));
-    EXPECT_EQ(within.at("segforce::compute_forces").count, inner + rebuilt_inner);
+    EXPECT_EQ(within.at("segforce::compute_forces").count, inner);
     EXPECT_LE(within.at("segforce::compute_forces").seconds, k.at("segforce::compute_forces").seconds);
     EXPECT_TRUE(within.count("segforce::build_neighbor_list::fill"));
     const auto rebuild_alone = profile.kernels_within("segforce::Engine::rebuild");
@@ -89,9 +81,8 @@ TEST(KernelProfile, CountsTheEnginesLaunchesAndRebuildsWithinTheWallTime) {
   // Removed with the profile: a new one may be made, and it starts from nothing.
   KernelProfile again;
   EXPECT_TRUE(again.kernels().empty());
-  const long r = e.rebuild_count();
   e.run(1);
-  EXPECT_EQ(again.kernels().at("segforce::compute_forces").count, 1 + e.rebuild_count() - r);
+  EXPECT_EQ(again.kernels().at("segforce::compute_forces").count, 1);
 }
 
 // Every force scheme does the second half kick in its force kernels (Engine::step: kick() runs
@@ -106,16 +97,13 @@ TEST(KernelProfile, EveryForceSchemeKicksInItsForceKernels) {
     Engine e(cfg, MaterialTable({Material{5e7, 0.4, 0.8, 0.5}}), {test::random_pile(6, 5, 3, 1.15, 0.1, 3, 8)});
     e.run(2);
     KernelProfile profile;
-    const long r = e.rebuild_count();
     e.run(20);
-    // gather and sliced: a step that rebuilds launches its forces twice (the first one gated off)
-    const long extra = scheme == ForceScheme::gather || scheme == ForceScheme::sliced ? e.rebuild_count() - r : 0;
     const auto& k = profile.kernels();
     const char* force = scheme == ForceScheme::pair_once ? "segforce::compute_forces::gather"
                         : scheme == ForceScheme::scatter ? "segforce::compute_forces::scatter"
                                                          : "segforce::compute_forces";
     ASSERT_TRUE(k.count(force)) << force;
-    EXPECT_EQ(k.at(force).count, 20 + extra) << force;
+    EXPECT_EQ(k.at(force).count, 20) << force;
     ASSERT_TRUE(k.count("segforce::kick_drift"));
     EXPECT_EQ(k.at("segforce::kick_drift").count, 20);
     EXPECT_FALSE(k.count("segforce::kick")) << name;
