@@ -10,8 +10,12 @@
 #   there: scripts/device.sh unpack && SEGFORCE_AB_B=.device/prebuilt/head/segforce \
 #            bench/ab_campaign.sh .device/prebuilt/base/segforce OUT ROUNDS FILE...
 # Each run's log goes to OUT/<file>-<a|b>-<round>.log; a summary line per run is printed.
+# SEGFORCE_AB_ARGS_A and SEGFORCE_AB_ARGS_B: more arguments for A's and B's runs (word-split), e.g.
+# one binary as both, the lids kept apart against together:
+#   SEGFORCE_AB_B=.device/prebuilt/head/segforce SEGFORCE_AB_ARGS_B="--batch-speed-ratio 100" \
+#     bench/ab_campaign.sh .device/prebuilt/head/segforce OUT 2 bench/campaign_fig3a_all.toml
 set -uo pipefail
-[ $# -ge 4 ] || { sed -n '2,12p' "$0"; exit 2; }
+[ $# -ge 4 ] || { sed -n '2,16p' "$0"; exit 2; }
 tarball=$1 out=$2 rounds=$3
 shift 3
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -38,17 +42,19 @@ else
   a=$base/build/cuda/segforce
 fi
 [ -x "$b" ] || { echo "ab_campaign.sh: B, $b, is not an executable (SEGFORCE_AB_B)" >&2; exit 2; }
-echo "A: $("$a" --version 2>&1 | head -1)"
-echo "B: $("$b" --version 2>&1 | head -1)"
+read -r -a args_a <<<"${SEGFORCE_AB_ARGS_A:-}"
+read -r -a args_b <<<"${SEGFORCE_AB_ARGS_B:-}"
+echo "A: $("$a" --version 2>&1 | head -1)${args_a[*]:+ with ${args_a[*]}}"
+echo "B: $("$b" --version 2>&1 | head -1)${args_b[*]:+ with ${args_b[*]}}"
 for r in $(seq 1 "$rounds"); do
   for file in "$@"; do
     tag=$(basename "$file" .toml)
     for side in a b; do
-      exe=$a
-      [ "$side" = b ] && exe=$b
+      exe=$a extra=("${args_a[@]}")
+      [ "$side" = b ] && exe=$b extra=("${args_b[@]}")
       rm -rf out/bench
       timed_campaign "$tag $side round $r" "$out/$tag-$side-$r.log" \
-        "$exe" campaign "$file" --batch 512 --batch-particles 40000000 -q
+        "$exe" campaign "$file" --batch 512 --batch-particles 40000000 -q "${extra[@]}"
     done
   done
 done

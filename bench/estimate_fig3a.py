@@ -4,11 +4,15 @@ batch throughputs (bench/RESULTS.md, "The whole Fig. 3a campaign at production l
 
   segforce campaign cases/paper/fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > prod.txt
   segforce campaign bench/campaign_fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > bench.txt
-  python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES] [--split-dt]
+  python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES] [--split-dt] [--lids-together]
 
 RATES names a set of measured rates below (default: the newest, h100-4b1ed66). --split-dt plans
 each batch's members of different time steps as batches of their own (the plan of segforce
-before its per-system dt, 2026-12-22): both layouts from one dry run.
+before its per-system dt, 2026-12-22): both layouts from one dry run. --lids-together costs a batch
+of several lid speeds (the default --batch-speed-ratio 4 since 2026-12-25) at its slowest lid's
+rates, as if the faster lids' larger skins (numerics.skin_speed_exponent) kept them from setting
+its rebuild pace at no cost: a model of that layout, not a measurement (their longer lists are
+left out; bench/RESULTS.md, session 21).
 
 Spheres per member: the bench's phase-B sphere count of its 148-member batch (1 972 236) per d^2 of
 box area, times the member's box area (the boxes are the production ones); phase A likewise from
@@ -61,6 +65,21 @@ RATE_SETS = {
         (1.5, 1.123e-05): (3.74e8, 4.41e8),
     },
 }
+# H100, commit f09c742 (the code of ea8b30a), 2026-12-25: bench/results/h100-b57ed1e,
+# campaign_fig3a_all-a-1.log, the same 204-member bench as h100-4b1ed66's all-b.log, on another
+# H100 machine. No six-batch run was made, so this set is h100-4b1ed66's scaled, rate by rate, by
+# the ratio of that run's time to this one's for the same part of the bench: phase A by its
+# group of that dt (1.256e-5: 6.1/4.9 s, 1.776e-5: 25.2/20.3, 2.512e-5: 3.9/3.2, 1.123e-5: 6.5/5.3)
+# and the fast lids by theirs (3 m/s: 4.9/4.0, 6 m/s: 5.0/4.0); phase B of the 188-member batch
+# 32.2/24.5 s, of the fast lids 3.2/2.8 and 3.5/3.1 s. Those are single runs on two machines.
+_SCALE_A = {1.256e-05: 6.1 / 4.9, 1.776e-05: 25.2 / 20.3, 2.512e-05: 3.9 / 3.2, 1.123e-05: 6.5 / 5.3}
+_SCALE_LID = {3.0: (4.9 / 4.0, 3.2 / 2.8), 6.0: (5.0 / 4.0, 3.5 / 3.1)}
+_SCALE_B_BIG = 32.2 / 24.5
+_SCALE_B_SMALL = 0.5 * (3.2 / 2.8 + 3.5 / 3.1)  # the small engines' phase B (only the fast lids' were run)
+RATE_SETS['h100-f09c742-scaled'] = {
+    k: ((a * _SCALE_LID[k[0]][0], b * _SCALE_LID[k[0]][1]) if k[0] in _SCALE_LID
+        else (a * _SCALE_A[k[1]], b * (_SCALE_B_BIG if k[1] == 1.776e-05 else _SCALE_B_SMALL)))
+    for k, (a, b) in RATE_SETS['h100-4b1ed66'].items()}
 RATES = RATE_SETS['h100-4b1ed66']
 # Phase B rate (particle-steps/s) of a batch holding n spheres at lid 1.5 m/s, from the same calls:
 # the measured batches' (spheres, rate); the two 2.2e5 batches (rho = 1250, 5000) averaged.
@@ -69,12 +88,15 @@ RATE_CURVES = {
     'h100-ecc11d6': [(1.1e5, 4.36e8), (2.2e5, 5.93e8), (1.97e6, 1.11e9)],
     'h100-4b1ed66': [(1.1e5, 4.41e8), (2.2e5, 6.0e8), (1.97e6, 1.10e9)],
 }
+RATE_CURVES['h100-f09c742-scaled'] = [(n, r * (_SCALE_B_BIG if n > 1e6 else _SCALE_B_SMALL))
+                                      for n, r in RATE_CURVES['h100-4b1ed66']]
 RATE_CURVE = RATE_CURVES['h100-4b1ed66']
 # A batch whose running members have more than one time step runs slower per sphere than the
 # curve: its members of the largest dt set the rebuild pace of all (rho = 5000 rebuilt every 20
 # steps, rho = 2500 alone every 26). The factor is fitted to the one such batch measured, the
 # 188-member batch of bench/results/h100-4b1ed66/all-b.log (phase B 32.2 s), by this model.
-MIXED_DT_FACTOR = {'h200-697ef5e': 1.0, 'h100-ecc11d6': 1.0, 'h100-4b1ed66': 0.886}
+MIXED_DT_FACTOR = {'h200-697ef5e': 1.0, 'h100-ecc11d6': 1.0, 'h100-4b1ed66': 0.886,
+                   'h100-f09c742-scaled': 0.886}  # the big batch's curve point scaled by its own ratio
 MIXED = MIXED_DT_FACTOR['h100-4b1ed66']
 STOP = {0.5: 30, 0.75: 30, 1: 30, 1.25: 30, 1.5: 30, 2: 30, 2.5: 30, 3: 30, 4: 30, 5: 22.5, 6: 12.6, 8: 5}
 REPACK_BELOW = 0.9
@@ -84,9 +106,10 @@ def parse(path):
     batches, cur = [], None
     for line in open(path):
         m = re.match(r'batch \d+: \d+ members on (\d+) beds, ~\d+ spheres, dt = ([0-9.e+-]+)(?: to [0-9.e+-]+)? s, '
-                     r'lid [0-9.]+-([0-9.]+)', line)
+                     r'lid ([0-9.]+)-([0-9.]+)', line)
         if m:
-            cur = dict(members=[], beds=int(m.group(1)), dt=float(m.group(2)), lid=float(m.group(3)), groups={})
+            cur = dict(members=[], beds=int(m.group(1)), dt=float(m.group(2)), lid=float(m.group(4)),
+                       slowest_lid=float(m.group(3)), groups={})
             batches.append(cur)
             continue
         m = re.match(r'\s+phase A group \d+: (\d+) beds, dt = ([0-9.e+-]+) s', line)
@@ -152,11 +175,14 @@ def key_rate(lid, dt, phase):
     return RATES[key][phase]
 
 
-def main(prod_path, bench_path, split):
+def main(prod_path, bench_path, split, lids_together=False):
     big = parse(bench_path)[0]
     dens_b = 1972236 / sum(m['area'] for m in big['members'])
     dens_a = 590177 / bed_area(big['members'], big['beds'])
     batches = parse(prod_path)
+    if lids_together:
+        for b in batches:
+            b['lid'] = b['slowest_lid']
     if split:
         batches = split_dt(batches)
     total_ps = total_h = 0.0
@@ -184,10 +210,10 @@ if __name__ == '__main__':
     flags = [a for a in sys.argv[1:] if a.startswith('--')]
     args = [a for a in sys.argv[1:] if not a.startswith('--')]
     if len(args) not in (2, 3) or (len(args) == 3 and args[2] not in RATE_SETS) or \
-            any(f != '--split-dt' for f in flags):
+            any(f not in ('--split-dt', '--lids-together') for f in flags):
         sys.exit(__doc__ + '\nrate sets: ' + ', '.join(RATE_SETS))
     if len(args) == 3:
         RATES = RATE_SETS[args[2]]
         RATE_CURVE = RATE_CURVES[args[2]]
         MIXED = MIXED_DT_FACTOR[args[2]]
-    main(args[0], args[1], '--split-dt' in flags)
+    main(args[0], args[1], '--split-dt' in flags, '--lids-together' in flags)

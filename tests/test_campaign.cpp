@@ -224,6 +224,13 @@ TEST(CampaignFile, ExpandsBlocksRangesAndSharedMembers) {
   const std::string bad = expect_case_error(text + "[numerics]\nskin_follows_dt = 3\n");
   EXPECT_NE(bad.find("numerics.skin_follows_dt"), std::string::npos) << bad;
   EXPECT_NE(bad.find("must be true or false"), std::string::npos) << bad;
+  // numerics.skin_speed_exponent likewise: no key changes; out of [0, 2] names the field and range.
+  const Campaign c4 = segforce::read_campaign_text(text + "[numerics]\nskin_speed_exponent = 1\n", "speed1.toml");
+  ASSERT_EQ(c4.members.size(), c.members.size());
+  for (std::size_t k = 0; k < c.members.size(); ++k) EXPECT_EQ(c4.members[k].key, c.members[k].key);
+  const std::string steep = expect_case_error(text + "[numerics]\nskin_speed_exponent = 2.5\n");
+  EXPECT_NE(steep.find("numerics.skin_speed_exponent"), std::string::npos) << steep;
+  EXPECT_NE(steep.find("[0, 2]"), std::string::npos) << steep;
 }
 
 TEST(CampaignFile, IncludeTakesTheBlocksOfOtherFiles) {
@@ -330,7 +337,7 @@ TEST(CampaignShard, ShardsAreDisjointAndCoverTheCampaign) {
 
 // Batches by lid speed: a batched engine rebuilds its neighbour list for all systems whenever one
 // needs it, so its most strongly sheared member (lid speed u_w = gammadot H) sets that pace for all.
-// Members whose lid speeds differ by more than --batch-speed-ratio (default 1.5) are planned into
+// Members whose lid speeds differ by more than --batch-speed-ratio (default 4) are planned into
 // different batches. Reference: the ratios of the members' gammadot in one cell (same H and d).
 TEST(CampaignBatches, MembersWhoseLidSpeedsDifferGoToDifferentBatches) {
   const fs::path dir = fresh_dir("speeds");

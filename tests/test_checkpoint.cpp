@@ -309,23 +309,23 @@ TEST(CheckpointRestart, RefusesTheCheckpointOfAnotherCase) {
   } catch (const CaseError& e) {
     EXPECT_NE(std::string(e.what()).find("bed.seed"), std::string::npos) << e.what();
   }
+  // Continues the run from its checkpoint with `extra` added to the case and other output settings,
+  // to simulated time `stop`: accepted, it stops there.
+  const auto continue_with = [&](const std::string& extra, const std::string& name, double stop) {
+    CaseReader r = CaseReader::from_string(std::string(kShearCase) + extra, name);
+    ShearCase cc = shear_case(r, out);
+    cc.files.restart = default_checkpoint_path(out);  // the last one's: its output settings
+    cc.files.snapshot_interval = 0;
+    cc.files.contacts = false;
+    cc.files.stop_at = stop;
+    EXPECT_THROW(run_shear(cc, r), RunInterrupted) << name;
+  };
   // The [output] table may change: a continued run with other intervals is accepted.
-  CaseReader more = CaseReader::from_string(std::string(kShearCase) + "", "ckpt_shear.toml");
-  ShearCase c5 = shear_case(more, out);
-  c5.files.restart = default_checkpoint_path(out);
-  c5.files.snapshot_interval = 0;
-  c5.files.contacts = false;
-  c5.files.stop_at = 0.002;
-  EXPECT_THROW(run_shear(c5, more), RunInterrupted);
+  continue_with("", "ckpt_shear.toml", 0.002);
   // So may numerics.skin_follows_dt (it acts on batches of several time steps only): accepted.
-  CaseReader follow = CaseReader::from_string(std::string(kShearCase) + "[numerics]\nskin_follows_dt = false\n",
-                                              "ckpt_shear_follow.toml");
-  ShearCase c6 = shear_case(follow, out);
-  c6.files.restart = default_checkpoint_path(out);  // c5's: its output settings
-  c6.files.snapshot_interval = 0;
-  c6.files.contacts = false;
-  c6.files.stop_at = 0.003;
-  EXPECT_THROW(run_shear(c6, follow), RunInterrupted);
+  continue_with("[numerics]\nskin_follows_dt = false\n", "ckpt_shear_follow.toml", 0.003);
+  // And numerics.skin_speed_exponent (a run with checkpoints keeps the case's skin): accepted.
+  continue_with("[numerics]\nskin_speed_exponent = 0\n", "ckpt_shear_speed.toml", 0.004);
   remove_run(out);
 }
 

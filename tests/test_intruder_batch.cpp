@@ -130,6 +130,22 @@ PhaseBRun run_members(const std::vector<IntruderCase>& cs, const ShearedBed& bed
   return run_members(cs, std::vector<const ShearedBed*>(cs.size(), &bed));
 }
 
+// Every member of two runs of the same members: no error, and the same result and series bits.
+void expect_same_results(const PhaseBRun& a, const PhaseBRun& b) {
+  ASSERT_EQ(a.results.size(), b.results.size());
+  for (std::size_t k = 0; k < a.results.size(); ++k) {
+    SCOPED_TRACE("member " + std::to_string(k));
+    ASSERT_TRUE(a.results[k].error.empty()) << a.results[k].error;
+    ASSERT_TRUE(b.results[k].error.empty()) << b.results[k].error;
+    EXPECT_EQ(a.results[k].force, b.results[k].force);
+    EXPECT_EQ(a.results[k].z_eq, b.results[k].z_eq);
+    EXPECT_EQ(a.results[k].measured_time, b.results[k].measured_time);
+    EXPECT_EQ(a.series[k].z, b.series[k].z);
+    EXPECT_EQ(a.series[k].wall_height, b.series[k].wall_height);
+    EXPECT_EQ(a.series[k].contact_ratio, b.series[k].contact_ratio);
+  }
+}
+
 IntruderCase repack_member(double measure, double density_ratio, double size_ratio, double repack) {
   CaseReader reader = CaseReader::from_string(
       "[run]\nsettle_time = 0.1\nshear_time = 0.1\nprogress = false\n"
@@ -256,38 +272,32 @@ TEST(IntruderBatch, SkinsThatFollowTheTimeStepRebuildLessWithTheSameResults) {
   EXPECT_LT(b.stats.rebuilds, a.stats.rebuilds);
   std::printf("[ info ] rebuilds: %ld with one skin, %ld with skins that follow dt (%ld steps, %d repacks)\n",
               a.stats.rebuilds, b.stats.rebuilds, a.stats.steps, a.stats.repacks);
-  for (int k = 0; k < 4; ++k) {
-    SCOPED_TRACE("member " + std::to_string(k));
-    ASSERT_TRUE(a.results[k].error.empty()) << a.results[k].error;
-    ASSERT_TRUE(b.results[k].error.empty()) << b.results[k].error;
-    EXPECT_EQ(a.results[k].force, b.results[k].force);
-    EXPECT_EQ(a.results[k].z_eq, b.results[k].z_eq);
-    EXPECT_EQ(a.results[k].measured_time, b.results[k].measured_time);
-    EXPECT_EQ(a.series[k].z, b.series[k].z);
-    EXPECT_EQ(a.series[k].wall_height, b.series[k].wall_height);
-    EXPECT_EQ(a.series[k].contact_ratio, b.series[k].contact_ratio);
-  }
+  expect_same_results(a, b);
 }
 
 // pace_skins' rule (reference: worked by hand). The time step of the most spheres is the
 // reference (ties: the smaller); a system of a larger dt gets the engine's skin x dt_s / dt_ref,
 // capped where its box would refuse it (largest_skin), never below the engine's; the others the
 // engine's; one time step leaves every skin alone.
+// n spheres of radius 0.01 m, apart (0.025 m in x and y, 0.1 m in z), in a box of box x box x 1 m,
+// stepping with dt: a system for pace_skins.
+SystemSpec spaced_system(double dt, int n, double box = 1) {
+  SystemSpec s;
+  s.dt = dt;
+  s.len[0] = s.len[1] = box;
+  s.len[2] = 1;
+  for (int k = 0; k < n; ++k) {
+    ParticleSpec p;
+    p.x = Vec3(0.01 + 0.025 * (k % 2), 0.01 + 0.025 * ((k / 2) % 2), 0.05 + 0.1 * (k / 4));
+    p.radius = 0.01;
+    p.density = 2500;
+    s.particles.push_back(p);
+  }
+  return s;
+}
+
 TEST(IntruderBatch, PaceSkinsScalesEachSystemsSkinByItsTimeStep) {
-  const auto system = [](double dt, int n, double box) {
-    SystemSpec s;
-    s.dt = dt;
-    s.len[0] = s.len[1] = box;
-    s.len[2] = 1;
-    for (int k = 0; k < n; ++k) {  // apart: 0.025 m in x and y, 0.1 m in z
-      ParticleSpec p;
-      p.x = Vec3(0.01 + 0.025 * (k % 2), 0.01 + 0.025 * ((k / 2) % 2), 0.05 + 0.1 * (k / 4));
-      p.radius = 0.01;
-      p.density = 2500;
-      s.particles.push_back(p);
-    }
-    return s;
-  };
+  const auto system = spaced_system;
   EngineConfig cfg;
   cfg.dt = 1e-5;
   cfg.skin = 0.002;
@@ -320,6 +330,79 @@ TEST(IntruderBatch, PaceSkinsScalesEachSystemsSkinByItsTimeStep) {
   pace_skins(one, cfg);
   EXPECT_EQ(one[0].skin, 0.0);
   EXPECT_EQ(one[1].skin, 0.0);
+}
+
+// The lids' speeds in pace_skins (numerics.skin_speed_exponent; reference: worked by hand). The pace
+// is dt u^a; the pace of the most spheres is the reference; a faster lid's system gets the
+// engine's skin x (dt_s / dt_ref) (u_s / u_ref)^a, a slower one the engine's. No speeds, the
+// exponent 0 or a lid at rest: dt alone. Speeds must be one per system.
+TEST(IntruderBatch, PaceSkinsScalesBySpeedToTheExponent) {
+  const auto system = [](double dt, int n) { return spaced_system(dt, n); };
+  EngineConfig cfg;
+  cfg.dt = 1e-5;
+  cfg.skin = 0.002;
+  const std::vector<SystemSpec> base = {system(1e-5, 10), system(1e-5, 4), system(1e-5, 4), system(2e-5, 4),
+                                        system(1e-5, 4)};
+  const std::vector<double> u = {1.5, 6.0, 3.0, 1.5, 0.75};
+  std::vector<SystemSpec> specs = base;
+  pace_skins(specs, cfg, u, 2.0 / 3.0);
+  EXPECT_DOUBLE_EQ(specs[0].skin, 0.002);                // the reference: 10 spheres at 1.5 m/s
+  EXPECT_NEAR(specs[1].skin, 0.002 * 2.519842, 1e-8);   // 4^(2/3)
+  EXPECT_NEAR(specs[2].skin, 0.002 * 1.587401, 1e-8);   // 2^(2/3)
+  EXPECT_DOUBLE_EQ(specs[3].skin, 0.004);                // twice the dt at the reference's speed
+  EXPECT_DOUBLE_EQ(specs[4].skin, 0.002);                // a slower lid: the engine's
+  std::vector<SystemSpec> linear = base;
+  pace_skins(linear, cfg, u, 1.0);
+  EXPECT_NEAR(linear[1].skin, 0.008, 1e-15);
+  EXPECT_NEAR(linear[2].skin, 0.004, 1e-15);
+  for (const double a : {0.0, 2.0 / 3.0}) {
+    std::vector<SystemSpec> dt_only = base;
+    pace_skins(dt_only, cfg, a == 0 ? u : std::vector<double>{1.5, 6.0, 0.0, 1.5, 0.75}, a);
+    EXPECT_DOUBLE_EQ(dt_only[0].skin, 0.002) << a;
+    EXPECT_DOUBLE_EQ(dt_only[1].skin, 0.002) << a;
+    EXPECT_DOUBLE_EQ(dt_only[3].skin, 0.004) << a;
+  }
+  // Speeds make a pace class of their own even at one dt; the most spheres may be the fast ones.
+  std::vector<SystemSpec> fast_most = {system(1e-5, 3), system(1e-5, 8)};
+  pace_skins(fast_most, cfg, {1.5, 3.0}, 1.0);
+  EXPECT_DOUBLE_EQ(fast_most[0].skin, 0.002);
+  EXPECT_DOUBLE_EQ(fast_most[1].skin, 0.002);
+  std::vector<SystemSpec> wrong = base;
+  EXPECT_THROW(pace_skins(wrong, cfg, {1.5, 3.0}, 1.0), std::invalid_argument);
+}
+
+// numerics.skin_speed_exponent in a batch of one bed density and two lid speeds (gammadot 10 and
+// 40 1/s in a 8 d high cell: lids at 0.4 and 1.6 m/s), as --batch-speed-ratio puts them together:
+// with the exponent 2/3 the fast lid's system gets 4^(2/3) = 2.5 times the case's skin, the two
+// slow ones (the most spheres: the reference) the case's. Reference: the same batch with the
+// exponent 0 (skins by dt alone, which here is one); the trajectories do not depend on the skins,
+// so every result and series is the same bit for bit, and the batch rebuilds less often.
+TEST(IntruderBatch, SkinsThatFollowTheLidsSpeedRebuildLessWithTheSameResults) {
+  const auto member = [](double gammadot, double size, double exponent) {
+    CaseReader reader = CaseReader::from_string(
+        "[run]\nsettle_time = 0.1\nshear_time = 0.1\nprogress = false\n"
+        "[bed]\nlength = 6\nwidth = 6\nheight = 8\nseed = 1\n[shear]\ngammadot = " + std::to_string(gammadot) +
+            "\n[numerics]\nskin_speed_exponent = " + std::to_string(exponent) +
+            "\n[intruder]\nsettle_in_time = 0.005\nmin_time = 0\ntarget_rel_error = 0\nmeasure_time = 0.04\n"
+            "size_ratio = " + std::to_string(size) + "\n",
+        "follow_speed");
+    return read_intruder_case(reader);
+  };
+  const IntruderCase slow = member(10, 2, 2.0 / 3.0), fast = member(40, 2, 2.0 / 3.0);
+  ASSERT_EQ(slow.shear.dt, fast.shear.dt);
+  Progress pa(1, 0, false), pb(1, 0, false);
+  const std::vector<ShearedBed> bs = shear_beds({slow.shear}, pa), bf = shear_beds({fast.shear}, pb);
+  ASSERT_TRUE(bs[0].error.empty() && bf[0].error.empty());
+  const std::vector<const ShearedBed*> beds = {&bs[0], &bs[0], &bf[0]};
+  const auto members = [&](double exponent) {
+    return std::vector<IntruderCase>{member(10, 2, exponent), member(10, 1.5, exponent), member(40, 2, exponent)};
+  };
+  const PhaseBRun a = run_members(members(0), beds), b = run_members(members(2.0 / 3.0), beds);
+  EXPECT_EQ(a.stats.steps, b.stats.steps);
+  EXPECT_LT(b.stats.rebuilds, a.stats.rebuilds);
+  std::printf("[ info ] rebuilds: %ld with skins by dt alone, %ld with skins that follow the lids' speeds (%ld steps)\n",
+              a.stats.rebuilds, b.stats.rebuilds, a.stats.steps);
+  expect_same_results(a, b);
 }
 
 }  // namespace

@@ -23,9 +23,12 @@ struct CampaignOptions {
   Shard shard;
   std::size_t max_members = 0;  // per batch; 0: 16 on a host backend, 512 on a device
   long max_particles = 0;       // per batch; 0: 400,000 on a host backend, 20,000,000 on a device
-  // Per batch, the fastest lid (u_w = gammadot H) over the slowest is at most this (>= 1): the
-  // fastest lid sets how often the batch's neighbour list is rebuilt.
-  double speed_ratio = 1.5;
+  // Per batch, the fastest lid (u_w = gammadot H) over the slowest is at most this (>= 1). Phase B
+  // gives a faster lid's system a larger skin (numerics.skin_speed_exponent: 4^(2/3) = 2.5 times
+  // the case's at this default), so that it does not set the batch's rebuild pace; the ratio bounds
+  // how large those skins, and so their neighbour lists, grow. (Before the skins followed the lids'
+  // speeds the default was 1.5.)
+  double speed_ratio = 4.0;
   bool progress = true;
   bool dry_run = false;         // print the members and the batches, run nothing
   std::string output;           // the table (default: campaign.output, with .shard-K-of-N for a shard)

@@ -117,7 +117,7 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
   campaign_->add_option("--batch", batch_, "at most this many members per batched engine (1: one by one)");
   campaign_->add_option("--batch-particles", batch_particles_, "at most this many spheres per batched engine");
   campaign_->add_option("--batch-speed-ratio", batch_speed_ratio_,
-                        "per batch, the fastest lid (gammadot H) over the slowest is at most this (>= 1; default 1.5)")
+                        "per batch, the fastest lid (gammadot H) over the slowest is at most this (>= 1; default 4)")
       ->check(CLI::Validator(
           [](std::string& v) {
             double x = 0;

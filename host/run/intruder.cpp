@@ -290,22 +290,40 @@ struct Measurement {
 
 }  // namespace
 
-void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config) {
-  const auto dt_of = [&](const SystemSpec& sp) { return sp.dt > 0 ? sp.dt : config.dt; };
-  std::map<double, long> spheres;  // per time step
-  for (const SystemSpec& sp : specs) spheres[dt_of(sp)] += static_cast<long>(sp.particles.size());
-  if (spheres.size() < 2) return;
-  double ref = 0;
+void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config, const std::vector<double>& speeds,
+                double speed_exponent) {
+  if (!speeds.empty() && speeds.size() != specs.size())
+    throw std::invalid_argument("pace_skins: " + std::to_string(speeds.size()) + " speeds for " +
+                                std::to_string(specs.size()) + " systems");
+  const auto dt_of = [&](std::size_t s) { return specs[s].dt > 0 ? specs[s].dt : config.dt; };
+  const bool by_speed = !speeds.empty() && speed_exponent > 0 &&
+                        std::all_of(speeds.begin(), speeds.end(), [](double u) { return u > 0; });
+  const auto pace_of = [&](std::size_t s) { return by_speed ? dt_of(s) * std::pow(speeds[s], speed_exponent) : dt_of(s); };
+  struct Pace {
+    long spheres = 0;
+    std::size_t first = 0;  // a system of this pace
+  };
+  std::map<double, Pace> paces;
+  for (std::size_t s = 0; s < specs.size(); ++s) {
+    auto [it, fresh] = paces.try_emplace(pace_of(s), Pace{0, s});
+    it->second.spheres += static_cast<long>(specs[s].particles.size());
+  }
+  if (paces.size() < 2) return;
+  std::size_t ref = 0;
   long most = -1;
-  for (const auto& [dt, n] : spheres)
-    if (n > most) {  // ties: the smaller dt (std::map is ascending)
-      most = n;
-      ref = dt;
+  for (const auto& [p, c] : paces)
+    if (c.spheres > most) {  // ties: the smaller pace (std::map is ascending)
+      most = c.spheres;
+      ref = c.first;
     }
-  for (SystemSpec& sp : specs) {
-    const double want = config.skin * (dt_of(sp) / ref);  // exact for dt = ref
+  for (std::size_t s = 0; s < specs.size(); ++s) {
+    SystemSpec& sp = specs[s];
+    // dt's ratio times the speeds' (exactly 1 for the reference's speed): the same bits as dt alone
+    // wherever the speed is the reference's
+    const double ratio = (dt_of(s) / dt_of(ref)) * (by_speed ? std::pow(speeds[s] / speeds[ref], speed_exponent) : 1.0);
+    const double want = config.skin * ratio;  // exact for the reference pace
     // Larger only, and only as far as the engine's checks allow (a box that just holds an
-    // intruder and its periodic image). A system of a smaller dt keeps the case's skin: a smaller
+    // intruder and its periodic image). A system of a smaller pace keeps the case's skin: a smaller
     // one would make it rebuild about as often as the reference, and its own pace with the case's
     // skin is slower (bench/RESULTS.md, "Skins that follow the time step", 2026-12-24).
     sp.skin = want <= config.skin ? config.skin
@@ -316,6 +334,7 @@ void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config) {
 bool can_share_measurement(const ShearCase& a, const ShearCase& b) {
   return a.skin_d * a.bed.d == b.skin_d * b.bed.d && a.force_scheme == b.force_scheme &&
          a.sheared_frame == b.sheared_frame && a.skin_follows_dt == b.skin_follows_dt &&
+         a.skin_speed_exponent == b.skin_speed_exponent &&
          same_material(a.material, b.material);
 }
 
@@ -476,6 +495,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   std::vector<Measurement> m(S);
   std::vector<SystemSpec> specs;
   std::vector<index_t> system_of(S, -1);  // engine system of member k (-1: failed bed, or repacked away)
+  std::vector<double> speeds;              // per system: its lid's speed u_w = gammadot H, m/s
   Controller ctl;
   gid_t first_gid = 0;
   for (std::size_t k = 0; k < S; ++k) {
@@ -503,6 +523,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       specs.push_back(insert_intruder(c, *beds[k], material_of[k], mk.res));
     }
     specs.back().dt = sc.dt;  // each member steps with its own bed's time step
+    speeds.push_back(sc.gammadot * sc.height_d * sc.bed.d);
     system_of[k] = s;
     mk.gid = first_gid + static_cast<gid_t>(specs.back().particles.size() - 1);
     first_gid += static_cast<gid_t>(specs.back().particles.size());
@@ -528,7 +549,10 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     for (std::size_t k = 0; k < S; ++k) results[k] = m[k].res;
     return results;
   }
-  if (s0.skin_follows_dt) pace_skins(specs, engine_config(s0));
+  // The lids' speeds, with the cases' exponent; not with hooks: a run that checkpoints keeps the
+  // case's skin (its restart could otherwise meet other skins, were the exponent changed).
+  if (s0.skin_follows_dt) pace_skins(specs, engine_config(s0), has_hooks ? std::vector<double>() : speeds,
+                                     s0.skin_speed_exponent);
   // The engine is a pointer: it is rebuilt without the finished members' systems (repack below).
   std::unique_ptr<Engine> engine = std::make_unique<Engine>(engine_config(s0), MaterialTable(materials), specs);
   Engine* b = engine.get();

@@ -87,13 +87,18 @@ struct ShearedBed {
   std::string error;                // non-empty: this bed's system failed; no state
 };
 
-// The skins of a phase-B engine's systems when they step with several time steps
-// (numerics.skin_follows_dt): a system of a larger dt than dt_ref, the time step that holds the
-// most spheres, gets config.skin x dt_s / dt_ref (as far as largest_skin allows), so that it
-// needs a rebuild about as often as the reference systems rather than setting the pace for all
-// (its spheres move farther per step); the others keep config.skin. One time step: nothing
-// changes. The trajectories do not depend on the skins.
-void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config);
+// The skins of a phase-B engine's systems when they step with several time steps or lid speeds
+// (numerics.skin_follows_dt): each system's pace is p_s = dt_s u_s^a, with u_s its lid's speed
+// (`speeds`, m/s, one per system; empty, or a speed not above 0: dt_s alone) and a the exponent
+// (numerics.skin_speed_exponent). A system of a larger pace than p_ref, the pace that holds the
+// most spheres, gets config.skin x p_s / p_ref (as far as largest_skin allows), so that it needs a
+// rebuild about as often as the reference systems rather than setting the pace for all (its
+// spheres move farther per step); the others keep config.skin. One pace: nothing changes. The
+// trajectories do not depend on the skins. dt scales a step's displacements exactly; the lid's
+// speed only roughly (bench/RESULTS.md: at one dt, lids of 2 and 4 times the speed rebuilt 1.44
+// and 2.5 times as often, which a = 2/3 covers and a = 1/2 does not).
+void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config, const std::vector<double>& speeds = {},
+                double speed_exponent = 0);
 
 // Whether two cases can share an engine in phase B (measure_intruders): the same skin, force
 // scheme, rebuild frame, skin_follows_dt and bed material; their time steps may differ (each system steps with

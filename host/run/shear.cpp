@@ -75,6 +75,7 @@ ShearCase read_shear_case(CaseReader& r) {
       force_scheme_of(r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once", "sliced", "scatter"}));
   c.sheared_frame = r.boolean("numerics", "sheared_frame", true);
   c.skin_follows_dt = r.boolean("numerics", "skin_follows_dt", true);
+  c.skin_speed_exponent = r.number("numerics", "skin_speed_exponent", 2.0 / 3.0, "", Range::closed(0, 2));
   c.slab_d = r.number("numerics", "slab", 1.0, "d", Range::closed(0.05, 100));
   c.bulk_margin_d = r.number("numerics", "bulk_margin", 3.0, "d", Range::nonnegative());
   c.files = read_output_options(r);

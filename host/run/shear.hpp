@@ -47,6 +47,10 @@ struct ShearCase {
   // so that the systems whose spheres move farther per step do not set the rebuild pace of all
   // (measure_intruders, pace_skins; the same trajectory, fewer rebuilds); false: every system skin_d d
   bool skin_follows_dt = true;
+  // numerics.skin_speed_exponent (with skin_follows_dt): a system's pace is dt u_w^a, u_w its lid's
+  // speed, instead of dt alone, so that members of faster lids in one batch (--batch-speed-ratio)
+  // get larger skins rather than setting the pace of all; 0: dt alone (pace_skins)
+  double skin_speed_exponent = 2.0 / 3.0;
   double slab_d = 1.0;        // profile slab height, d
   double bulk_margin_d = 3.0; // bulk region: this far from either wall, d
   OutputOptions files;        // [output]: snapshots, checkpoints; restart and stop time from the CLI
