@@ -11,8 +11,8 @@
 #            bench/ab_campaign.sh .device/prebuilt/base/segforce OUT ROUNDS FILE...
 # Each run's log goes to OUT/<file>-<a|b>-<round>.log; a summary line per run is printed.
 # SEGFORCE_AB_ARGS_A and SEGFORCE_AB_ARGS_B: more arguments for A's and B's runs (word-split), e.g.
-# one binary as both, the lids kept apart against together:
-#   SEGFORCE_AB_B=.device/prebuilt/head/segforce SEGFORCE_AB_ARGS_B="--batch-speed-ratio 100" \
+# one binary as both, the lids kept apart (the old default ratio) against together (the default 4):
+#   SEGFORCE_AB_B=.device/prebuilt/head/segforce SEGFORCE_AB_ARGS_A="--batch-speed-ratio 1.5" \
 #     bench/ab_campaign.sh .device/prebuilt/head/segforce OUT 2 bench/campaign_fig3a_all.toml
 set -uo pipefail
 [ $# -ge 4 ] || { sed -n '2,16p' "$0"; exit 2; }

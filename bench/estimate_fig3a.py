@@ -2,11 +2,15 @@
 """GPU hours of the production Fig. 3a campaign (cases/paper/fig3a.toml), estimated from measured
 batch throughputs (bench/RESULTS.md, "The whole Fig. 3a campaign at production length").
 
-  segforce campaign cases/paper/fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > prod.txt
-  segforce campaign bench/campaign_fig3a.toml --dry-run --batch 512 --batch-particles 40000000 > bench.txt
+  segforce campaign cases/paper/fig3a.toml --dry-run --batch 512 --batch-particles 40000000 \
+      --batch-speed-ratio 1.5 > prod.txt    # lids apart; without the option (default 4): lids together
+  segforce campaign bench/campaign_fig3a.toml --dry-run --batch 512 --batch-particles 40000000 \
+      --batch-speed-ratio 1.5 > bench.txt   # always with 1.5: its 148-member batch scales the spheres
   python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES] [--split-dt] [--lids-together]
 
-RATES names a set of measured rates below (default: the newest, h100-4b1ed66). --split-dt plans
+RATES names a set of measured rates below (default: h100-4b1ed66, whose ratios the others
+rescale; h100-f09c742-scaled is the newest). A prod.txt of lids together (one batch of 1.5-6 m/s)
+needs --lids-together: without it the batch is costed at its fastest lid's small-engine rate. --split-dt plans
 each batch's members of different time steps as batches of their own (the plan of segforce
 before its per-system dt, 2026-12-22): both layouts from one dry run. --lids-together costs a batch
 of several lid speeds (the default --batch-speed-ratio 4 since 2026-12-25) at its slowest lid's
@@ -176,7 +180,10 @@ def key_rate(lid, dt, phase):
 
 
 def main(prod_path, bench_path, split, lids_together=False):
-    big = parse(bench_path)[0]
+    big = [b for b in parse(bench_path) if b['slowest_lid'] == b['lid'] == 1.5]
+    if len(big) != 1 or len(big[0]['members']) != 148:
+        sys.exit(f"{bench_path}: no single 148-member batch at lid 1.5 m/s: make it with --batch-speed-ratio 1.5")
+    big = big[0]
     dens_b = 1972236 / sum(m['area'] for m in big['members'])
     dens_a = 590177 / bed_area(big['members'], big['beds'])
     batches = parse(prod_path)

@@ -31,11 +31,29 @@ gtest_discover_tests(segforce_tests DISCOVERY_MODE PRE_TEST TEST_SUFFIX ".t1"
 # The files segforce writes, read without segforce (docs/output-format.md): h5py and xml.etree
 # with Debian's python3 (h5py, numpy), and ParaView's XDMF readers when pvpython is installed
 # (Debian's paraview; not needed by CI). Not registered when those are missing, with a message.
+# Debian's /usr/bin/python3 first; where it lacks them, the python3 on PATH (a virtual
+# environment's, as on the GPU machines of bench/RESULTS.md, whose h5py is in a venv).
 find_program(SEGFORCE_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 set(_segforce_h5py 1)
 if(SEGFORCE_PYTHON3)
   execute_process(COMMAND ${SEGFORCE_PYTHON3} -c "import h5py, numpy" RESULT_VARIABLE _segforce_h5py
     OUTPUT_QUIET ERROR_QUIET)
+endif()
+if(NOT _segforce_h5py EQUAL 0)
+  find_program(SEGFORCE_PYTHON3_ON_PATH NAMES python3)
+  if(SEGFORCE_PYTHON3_ON_PATH)
+    execute_process(COMMAND ${SEGFORCE_PYTHON3_ON_PATH} -c "import h5py, numpy" RESULT_VARIABLE _segforce_h5py
+      OUTPUT_QUIET ERROR_QUIET)
+    if(_segforce_h5py EQUAL 0)
+      set(SEGFORCE_PYTHON3 ${SEGFORCE_PYTHON3_ON_PATH})
+    endif()
+  endif()
+endif()
+# CampaignEndToEnd's figure check runs the same python (and skips where it lacks matplotlib).
+if(SEGFORCE_PYTHON3)
+  target_compile_definitions(segforce_tests PRIVATE SEGFORCE_PYTHON3_EXE="${SEGFORCE_PYTHON3}")
+else()
+  target_compile_definitions(segforce_tests PRIVATE SEGFORCE_PYTHON3_EXE="/usr/bin/python3")
 endif()
 if(SEGFORCE_PYTHON3 AND _segforce_h5py EQUAL 0)
   foreach(_t 2 1)
@@ -50,7 +68,7 @@ if(SEGFORCE_PYTHON3 AND _segforce_h5py EQUAL 0)
             ${PROJECT_SOURCE_DIR}/scripts/combine_replicas.py ${CMAKE_CURRENT_BINARY_DIR}/combine_replicas)
   set_tests_properties(Scripts.CombineReplicasInverseVarianceMean PROPERTIES TIMEOUT 60)
 else()
-  message(STATUS "segforce: no /usr/bin/python3 with h5py and numpy: the HDF5 / XDMF file checks are left out")
+  message(STATUS "segforce: no python3 with h5py and numpy (/usr/bin, then PATH): the HDF5 / XDMF file checks are left out")
 endif()
 find_program(SEGFORCE_PVPYTHON pvpython)
 if(SEGFORCE_PVPYTHON)

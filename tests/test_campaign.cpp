@@ -336,9 +336,10 @@ TEST(CampaignShard, ShardsAreDisjointAndCoverTheCampaign) {
 }
 
 // Batches by lid speed: a batched engine rebuilds its neighbour list for all systems whenever one
-// needs it, so its most strongly sheared member (lid speed u_w = gammadot H) sets that pace for all.
-// Members whose lid speeds differ by more than --batch-speed-ratio (default 4) are planned into
-// different batches. Reference: the ratios of the members' gammadot in one cell (same H and d).
+// needs it; a faster lid's system gets a larger skin (pace_skins), and members whose lid speeds
+// (u_w = gammadot H) differ by more than --batch-speed-ratio (default 4, which bounds those skins)
+// are planned into different batches. Reference: the ratios of the members' gammadot in one cell
+// (same H and d).
 TEST(CampaignBatches, MembersWhoseLidSpeedsDifferGoToDifferentBatches) {
   const fs::path dir = fresh_dir("speeds");
   const auto text = [&](const std::string& gammadots, const std::string& Rs = "2") {
@@ -387,6 +388,12 @@ TEST(CampaignBatches, MembersWhoseLidSpeedsDifferGoToDifferentBatches) {
   std::string out;
   ASSERT_EQ(shell(base + " --batch-speed-ratio 4", &out), 0) << out;
   EXPECT_NE(out.find("to run in 1 batch "), std::string::npos) << out;
+  // The default is 4 (docs/campaigns.md): 40 / 10 together, as above; 1.5 (the old default) splits them.
+  EXPECT_EQ(segforce::CampaignOptions{}.speed_ratio, 4.0);
+  ASSERT_EQ(shell(base, &out), 0) << out;
+  EXPECT_NE(out.find("to run in 1 batch "), std::string::npos) << out;
+  ASSERT_EQ(shell(base + " --batch-speed-ratio 1.5", &out), 0) << out;
+  EXPECT_NE(out.find("to run in 2 batches "), std::string::npos) << out;
   // --gpus passes the ratio on to its workers as given (not rounded to 6 decimals)
   if (segforce::host_backend() || segforce::visible_device_count() >= 2) {
     ASSERT_EQ(shell(base + " --gpus 2 --batch-speed-ratio 1.23456789", &out), 0) << out;
@@ -728,11 +735,12 @@ TEST(CampaignEndToEnd, CommandLineCampaignFitPhaseAndFigures) {
   ASSERT_EQ(shell(exe + " campaign " + file.string() + " -q", &out), 0) << out;
   EXPECT_NE(out.find("8 done before, 0 run now"), std::string::npos) << out;
   // the figures, if the Python side is there
-  if (shell("/usr/bin/python3 -c 'import h5py, matplotlib, numpy'") != 0) {
+  const std::string python = "'" + std::string(SEGFORCE_PYTHON3_EXE) + "'";  // tests/CMakeLists.txt
+  if (shell(python + " -c 'import h5py, matplotlib, numpy'") != 0) {
     GTEST_SKIP() << "no python3 with h5py, matplotlib and numpy: figure script not run";
   }
   const std::string script = std::string(SEGFORCE_SOURCE_DIR) + "/plots/paper_figures.py";
-  ASSERT_EQ(shell("/usr/bin/python3 " + script + " " + (dir / "e2e.h5").string() + " --fig 2a 2b 2c 2d 3a 3b 4a -o " +
+  ASSERT_EQ(shell(python + " " + script + " " + (dir / "e2e.h5").string() + " --fig 2a 2b 2c 2d 3a 3b 4a -o " +
                    (dir / "fig").string(), &out), 0) << out;
   for (const char* f : {"fig2a", "fig2b", "fig2c", "fig2d", "fig3a", "fig3b", "fig4a"}) {
     EXPECT_TRUE(fs::exists(dir / "fig" / (std::string(f) + ".png"))) << f << "\n" << out;

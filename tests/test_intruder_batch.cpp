@@ -23,6 +23,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -376,7 +377,8 @@ TEST(IntruderBatch, PaceSkinsScalesBySpeedToTheExponent) {
 // with the exponent 2/3 the fast lid's system gets 4^(2/3) = 2.5 times the case's skin, the two
 // slow ones (the most spheres: the reference) the case's. Reference: the same batch with the
 // exponent 0 (skins by dt alone, which here is one); the trajectories do not depend on the skins,
-// so every result and series is the same bit for bit, and the batch rebuilds less often.
+// so every result and series is the same bit for bit, and the batch rebuilds less often. The same
+// for the two beds in one phase-A engine.
 TEST(IntruderBatch, SkinsThatFollowTheLidsSpeedRebuildLessWithTheSameResults) {
   const auto member = [](double gammadot, double size, double exponent) {
     CaseReader reader = CaseReader::from_string(
@@ -403,6 +405,28 @@ TEST(IntruderBatch, SkinsThatFollowTheLidsSpeedRebuildLessWithTheSameResults) {
   std::printf("[ info ] rebuilds: %ld with skins by dt alone, %ld with skins that follow the lids' speeds (%ld steps)\n",
               a.stats.rebuilds, b.stats.rebuilds, a.stats.steps);
   expect_same_results(a, b);
+  // Phase A likewise: both beds in one engine (shear_beds, as a campaign's phase-A group), the
+  // exponent 0 against 2/3: fewer rebuilds, every bed's state and servo the same bits.
+  const auto beds_together = [&](double exponent, long* rebuilds) {
+    Progress p(1, 0, false);
+    return shear_beds({member(10, 2, exponent).shear, member(40, 2, exponent).shear}, p, {}, rebuilds);
+  };
+  long ra = 0, rb = 0;
+  const std::vector<ShearedBed> ba = beds_together(0, &ra), bb = beds_together(2.0 / 3.0, &rb);
+  EXPECT_LT(rb, ra);
+  std::printf("[ info ] phase A rebuilds: %ld with one skin, %ld with skins that follow the lids' speeds\n", ra, rb);
+  for (std::size_t s = 0; s < 2; ++s) {
+    ASSERT_TRUE(ba[s].error.empty() && bb[s].error.empty()) << ba[s].error << bb[s].error;
+    EXPECT_EQ(ba[s].z_wall, bb[s].z_wall) << s;
+    EXPECT_EQ(ba[s].vz_wall, bb[s].vz_wall) << s;
+    EXPECT_EQ(ba[s].phi.mean, bb[s].phi.mean) << s;
+    ASSERT_EQ(ba[s].state.size(), bb[s].state.size());
+    for (std::size_t k = 0; k < ba[s].state.size(); ++k)
+      ASSERT_TRUE(std::memcmp(&ba[s].state[k].x, &bb[s].state[k].x, sizeof(Vec3)) == 0 &&
+                  std::memcmp(&ba[s].state[k].v, &bb[s].state[k].v, sizeof(Vec3)) == 0)
+          << "bed " << s << ", particle " << k;
+    EXPECT_EQ(ba[s].cell.spec.skin, bb[s].cell.spec.skin) << "the bed's own spec keeps the case's skin";
+  }
 }
 
 }  // namespace

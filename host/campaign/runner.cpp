@@ -113,10 +113,11 @@ struct Plan {
 };
 
 // The lid speed u_w = gammadot H of a member, m/s. The neighbour list of a batched engine is rebuilt
-// for all its systems whenever one needs it, and the most strongly sheared one sets that pace for
-// the whole batch (the spheres' departures from the lid's affine field grow with gammadot);
-// members whose lid speeds differ by more than the speed ratio therefore go to different batches
-// (bench/RESULTS.md, "Batches by lid speed").
+// for all its systems whenever one needs it, and the spheres' departures from the lid's affine field
+// grow with gammadot; the systems of faster lids get larger skins so as not to set that pace
+// (pace_skins, numerics.skin_speed_exponent), and members whose lid speeds differ by more than the
+// speed ratio go to different batches, which bounds those skins (bench/RESULTS.md, "Batches by lid
+// speed", and session 21).
 double lid_speed(const ShearCase& c) { return c.gammadot * c.height_d * c.bed.d; }
 
 Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<IntruderCase>& cases, std::size_t max_members,

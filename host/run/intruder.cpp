@@ -365,6 +365,15 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
     // A restart continues with the checkpoint's particles (the pour is then only the box).
     if (restart) specs.back().particles = particles_of(restart->engine, s);
   }
+  // Beds of several lid speeds (a campaign's phase-A group, --batch-speed-ratio): the engine's
+  // skins follow them as phase B's do (pace_skins; the beds share dt). Not with hooks: a run that
+  // checkpoints keeps the case's skin. The beds' own specs (out[s].cell) keep theirs.
+  const bool has_hooks = restart || hooks.start || hooks.after_step || hooks.finish;
+  if (s0.skin_follows_dt && !has_hooks) {
+    std::vector<double> speeds;
+    for (const ShearCase& sc : beds) speeds.push_back(sc.gammadot * sc.height_d * sc.bed.d);
+    pace_skins(specs, engine_config(s0), speeds, s0.skin_speed_exponent);
+  }
   Engine a(engine_config(s0), MaterialTable({s0.material}), specs);
   const double dt = s0.dt;
   const long n_settle = std::lround(s0.settle_time / dt), n_shear = std::lround(s0.shear_time / dt);
@@ -475,7 +484,9 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   const bool has_hooks = restart || hooks.after_step || hooks.finish;
   for (std::size_t k = 0; k < S; ++k) {
     if (!can_share_measurement(s0, cases[k]->shear))
-      throw std::invalid_argument("measure_intruders: cases with different skin, force scheme, frame or bed material");
+      throw std::invalid_argument(
+          "measure_intruders: cases with different skin, force scheme, frame, skin rule (skin_follows_dt, "
+          "skin_speed_exponent) or bed material");
     // The run's clock (PhaseHooks) counts phase A's steps and phase B's of one time step.
     if (has_hooks && !can_share_engine(s0, cases[k]->shear))
       throw std::invalid_argument(

@@ -88,6 +88,7 @@ struct ShearedBed {
 };
 
 // The skins of a phase-B engine's systems when they step with several time steps or lid speeds
+// (and of a phase-A engine's beds of several lid speeds, shear_beds)
 // (numerics.skin_follows_dt): each system's pace is p_s = dt_s u_s^a, with u_s its lid's speed
 // (`speeds`, m/s, one per system; empty, or a speed not above 0: dt_s alone) and a the exponent
 // (numerics.skin_speed_exponent). A system of a larger pace than p_ref, the pace that holds the
@@ -101,7 +102,7 @@ void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config, cons
                 double speed_exponent = 0);
 
 // Whether two cases can share an engine in phase B (measure_intruders): the same skin, force
-// scheme, rebuild frame, skin_follows_dt and bed material; their time steps may differ (each system steps with
+// scheme, rebuild frame, skin_follows_dt, skin_speed_exponent and bed material; their time steps may differ (each system steps with
 // its own, SystemSpec::dt). The intruder materials must also fit the engine's material table
 // (kMaxMaterials - 1 distinct intruder frictions).
 bool can_share_measurement(const ShearCase& a, const ShearCase& b);
