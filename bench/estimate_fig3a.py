@@ -10,8 +10,8 @@ batch throughputs (bench/RESULTS.md, "The whole Fig. 3a campaign at production l
 
 RATES names a set of measured rates below (default: h100-4b1ed66, whose ratios the others
 rescale; h100-f09c742-scaled is the newest). A prod.txt of lids together (one batch of 1.5-6 m/s)
-needs --lids-together: without it the batch is costed at its fastest lid's small-engine rate. --split-dt plans
-each batch's members of different time steps as batches of their own (the plan of segforce
+needs --lids-together: without it the batch is costed at its fastest lid's small-engine rate.
+--split-dt plans each batch's members of different time steps as batches of their own (the plan of segforce
 before its per-system dt, 2026-12-22): both layouts from one dry run. --lids-together costs a batch
 of several lid speeds (the default --batch-speed-ratio 4 since 2026-12-25) at its slowest lid's
 rates, as if the faster lids' larger skins (numerics.skin_speed_exponent) kept them from setting

@@ -276,10 +276,6 @@ TEST(IntruderBatch, SkinsThatFollowTheTimeStepRebuildLessWithTheSameResults) {
   expect_same_results(a, b);
 }
 
-// pace_skins' rule (reference: worked by hand). The time step of the most spheres is the
-// reference (ties: the smaller); a system of a larger dt gets the engine's skin x dt_s / dt_ref,
-// capped where its box would refuse it (largest_skin), never below the engine's; the others the
-// engine's; one time step leaves every skin alone.
 // n spheres of radius 0.01 m, apart (0.025 m in x and y, 0.1 m in z), in a box of box x box x 1 m,
 // stepping with dt: a system for pace_skins.
 SystemSpec spaced_system(double dt, int n, double box = 1) {
@@ -297,6 +293,10 @@ SystemSpec spaced_system(double dt, int n, double box = 1) {
   return s;
 }
 
+// pace_skins' rule (reference: worked by hand). The time step of the most spheres is the
+// reference (ties: the smaller); a system of a larger dt gets the engine's skin x dt_s / dt_ref,
+// capped where its box would refuse it (largest_skin), never below the engine's; the others the
+// engine's; one time step leaves every skin alone.
 TEST(IntruderBatch, PaceSkinsScalesEachSystemsSkinByItsTimeStep) {
   const auto system = spaced_system;
   EngineConfig cfg;
@@ -338,12 +338,11 @@ TEST(IntruderBatch, PaceSkinsScalesEachSystemsSkinByItsTimeStep) {
 // engine's skin x (dt_s / dt_ref) (u_s / u_ref)^a, a slower one the engine's. No speeds, the
 // exponent 0 or a lid at rest: dt alone. Speeds must be one per system.
 TEST(IntruderBatch, PaceSkinsScalesBySpeedToTheExponent) {
-  const auto system = [](double dt, int n) { return spaced_system(dt, n); };
   EngineConfig cfg;
   cfg.dt = 1e-5;
   cfg.skin = 0.002;
-  const std::vector<SystemSpec> base = {system(1e-5, 10), system(1e-5, 4), system(1e-5, 4), system(2e-5, 4),
-                                        system(1e-5, 4)};
+  const std::vector<SystemSpec> base = {spaced_system(1e-5, 10), spaced_system(1e-5, 4), spaced_system(1e-5, 4),
+                                        spaced_system(2e-5, 4), spaced_system(1e-5, 4)};
   const std::vector<double> u = {1.5, 6.0, 3.0, 1.5, 0.75};
   std::vector<SystemSpec> specs = base;
   pace_skins(specs, cfg, u, 2.0 / 3.0);
@@ -364,7 +363,7 @@ TEST(IntruderBatch, PaceSkinsScalesBySpeedToTheExponent) {
     EXPECT_DOUBLE_EQ(dt_only[3].skin, 0.004) << a;
   }
   // Speeds make a pace class of their own even at one dt; the most spheres may be the fast ones.
-  std::vector<SystemSpec> fast_most = {system(1e-5, 3), system(1e-5, 8)};
+  std::vector<SystemSpec> fast_most = {spaced_system(1e-5, 3), spaced_system(1e-5, 8)};
   pace_skins(fast_most, cfg, {1.5, 3.0}, 1.0);
   EXPECT_DOUBLE_EQ(fast_most[0].skin, 0.002);
   EXPECT_DOUBLE_EQ(fast_most[1].skin, 0.002);
@@ -378,7 +377,8 @@ TEST(IntruderBatch, PaceSkinsScalesBySpeedToTheExponent) {
 // slow ones (the most spheres: the reference) the case's. Reference: the same batch with the
 // exponent 0 (skins by dt alone, which here is one); the trajectories do not depend on the skins,
 // so every result and series is the same bit for bit, and the batch rebuilds less often. The same
-// for the two beds in one phase-A engine.
+// for the two beds in one phase-A engine, except with hooks (a run that checkpoints), which keeps
+// the case's skin: the exponent 0's rebuilds.
 TEST(IntruderBatch, SkinsThatFollowTheLidsSpeedRebuildLessWithTheSameResults) {
   const auto member = [](double gammadot, double size, double exponent) {
     CaseReader reader = CaseReader::from_string(
@@ -414,6 +414,15 @@ TEST(IntruderBatch, SkinsThatFollowTheLidsSpeedRebuildLessWithTheSameResults) {
   long ra = 0, rb = 0;
   const std::vector<ShearedBed> ba = beds_together(0, &ra), bb = beds_together(2.0 / 3.0, &rb);
   EXPECT_LT(rb, ra);
+  // With hooks (a run that checkpoints) the case's skin stays: the rebuilds of the exponent 0.
+  {
+    PhaseHooks hooks;
+    hooks.start = [](const Engine&) {};
+    Progress p(1, 0, false);
+    long rh = 0;
+    shear_beds({member(10, 2, 2.0 / 3.0).shear, member(40, 2, 2.0 / 3.0).shear}, p, hooks, &rh);
+    EXPECT_EQ(rh, ra);
+  }
   std::printf("[ info ] phase A rebuilds: %ld with one skin, %ld with skins that follow the lids' speeds\n", ra, rb);
   for (std::size_t s = 0; s < 2; ++s) {
     ASSERT_TRUE(ba[s].error.empty() && bb[s].error.empty()) << ba[s].error << bb[s].error;

@@ -112,13 +112,12 @@ struct Plan {
   std::vector<double> lid_lo, lid_hi;             // per batch: slowest and fastest lid, m/s
 };
 
-// The lid speed u_w = gammadot H of a member, m/s. The neighbour list of a batched engine is rebuilt
-// for all its systems whenever one needs it, and the spheres' departures from the lid's affine field
+// Lid speeds (lid_speed, host/run/shear.hpp): the neighbour list of a batched engine is rebuilt for
+// all its systems whenever one needs it, and the spheres' departures from the lid's affine field
 // grow with gammadot; the systems of faster lids get larger skins so as not to set that pace
 // (pace_skins, numerics.skin_speed_exponent), and members whose lid speeds differ by more than the
 // speed ratio go to different batches, which bounds those skins (bench/RESULTS.md, "Batches by lid
 // speed", and session 21).
-double lid_speed(const ShearCase& c) { return c.gammadot * c.height_d * c.bed.d; }
 
 Plan plan_batches(const std::vector<std::size_t>& todo, const std::vector<IntruderCase>& cases, std::size_t max_members,
                   long max_particles, double speed_ratio) {

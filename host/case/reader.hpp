@@ -22,9 +22,10 @@ struct CaseError : std::runtime_error {
 // campaign member's key leaves them out (host/campaign/campaign.cpp), and a checkpoint may be
 // continued with other values of them (host/run/run_files.cpp, which lets [output] change too).
 // numerics.skin_follows_dt and numerics.skin_speed_exponent act only on batches of several time
-// steps or lid speeds, whose skins a run with checkpoints never changes (measure_intruders), and
-// are left out of the keys so that members finished before they existed still count. (numerics.sheared_frame and force_scheme change no result either, but stay in the
-// keys that finished campaigns already carry.)
+// steps or lid speeds, whose skins a run with checkpoints never changes (measure_intruders,
+// shear_beds), and are left out of the keys so that members finished before they existed still
+// count. (numerics.sheared_frame and force_scheme change no result either, but stay in the keys
+// that finished campaigns already carry.)
 inline constexpr std::array<const char*, 5> kRunSettingFields = {"run.output", "run.name", "run.progress",
                                                                  "numerics.skin_follows_dt",
                                                                  "numerics.skin_speed_exponent"};

@@ -304,10 +304,8 @@ void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config, cons
     std::size_t first = 0;  // a system of this pace
   };
   std::map<double, Pace> paces;
-  for (std::size_t s = 0; s < specs.size(); ++s) {
-    auto [it, fresh] = paces.try_emplace(pace_of(s), Pace{0, s});
-    it->second.spheres += static_cast<long>(specs[s].particles.size());
-  }
+  for (std::size_t s = 0; s < specs.size(); ++s)
+    paces.try_emplace(pace_of(s), Pace{0, s}).first->second.spheres += static_cast<long>(specs[s].particles.size());
   if (paces.size() < 2) return;
   std::size_t ref = 0;
   long most = -1;
@@ -371,7 +369,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
   const bool has_hooks = restart || hooks.start || hooks.after_step || hooks.finish;
   if (s0.skin_follows_dt && !has_hooks) {
     std::vector<double> speeds;
-    for (const ShearCase& sc : beds) speeds.push_back(sc.gammadot * sc.height_d * sc.bed.d);
+    for (const ShearCase& sc : beds) speeds.push_back(lid_speed(sc));
     pace_skins(specs, engine_config(s0), speeds, s0.skin_speed_exponent);
   }
   Engine a(engine_config(s0), MaterialTable({s0.material}), specs);
@@ -506,7 +504,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
   std::vector<Measurement> m(S);
   std::vector<SystemSpec> specs;
   std::vector<index_t> system_of(S, -1);  // engine system of member k (-1: failed bed, or repacked away)
-  std::vector<double> speeds;              // per system: its lid's speed u_w = gammadot H, m/s
+  std::vector<double> speeds;              // per system: its lid's speed (lid_speed), m/s
   Controller ctl;
   gid_t first_gid = 0;
   for (std::size_t k = 0; k < S; ++k) {
@@ -534,7 +532,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       specs.push_back(insert_intruder(c, *beds[k], material_of[k], mk.res));
     }
     specs.back().dt = sc.dt;  // each member steps with its own bed's time step
-    speeds.push_back(sc.gammadot * sc.height_d * sc.bed.d);
+    speeds.push_back(lid_speed(sc));
     system_of[k] = s;
     mk.gid = first_gid + static_cast<gid_t>(specs.back().particles.size() - 1);
     first_gid += static_cast<gid_t>(specs.back().particles.size());

@@ -87,9 +87,9 @@ struct ShearedBed {
   std::string error;                // non-empty: this bed's system failed; no state
 };
 
-// The skins of a phase-B engine's systems when they step with several time steps or lid speeds
-// (and of a phase-A engine's beds of several lid speeds, shear_beds)
-// (numerics.skin_follows_dt): each system's pace is p_s = dt_s u_s^a, with u_s its lid's speed
+// The skins of an engine's systems when they step with several time steps or lid speeds
+// (numerics.skin_follows_dt; phase B's systems, and phase A's beds of several lid speeds, shear_beds):
+// each system's pace is p_s = dt_s u_s^a, with u_s its lid's speed (lid_speed)
 // (`speeds`, m/s, one per system; empty, or a speed not above 0: dt_s alone) and a the exponent
 // (numerics.skin_speed_exponent). A system of a larger pace than p_ref, the pace that holds the
 // most spheres, gets config.skin x p_s / p_ref (as far as largest_skin allows), so that it needs a
@@ -102,8 +102,8 @@ void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config, cons
                 double speed_exponent = 0);
 
 // Whether two cases can share an engine in phase B (measure_intruders): the same skin, force
-// scheme, rebuild frame, skin_follows_dt, skin_speed_exponent and bed material; their time steps may differ (each system steps with
-// its own, SystemSpec::dt). The intruder materials must also fit the engine's material table
+// scheme, rebuild frame, skin_follows_dt, skin_speed_exponent and bed material; their time steps
+// may differ (each system steps with its own, SystemSpec::dt). The intruder materials must also fit the engine's material table
 // (kMaxMaterials - 1 distinct intruder frictions).
 bool can_share_measurement(const ShearCase& a, const ShearCase& b);
 // Whether two beds can share an engine in phase A (shear_beds): can_share_measurement, and the

@@ -83,6 +83,10 @@ ShearCell build_shear_cell(const ShearCase& c, std::mt19937_64& rng);
 // the air, which then lands on the bed while moving at u_w.
 double lid_landing_time(const ShearCase& c, const ShearCell& cell);
 
+// The lid's speed in the shear, u_w = gammadot H, m/s: what the campaign planner bounds per batch
+// (--batch-speed-ratio) and pace_skins scales the skins by.
+inline double lid_speed(const ShearCase& c) { return c.gammadot * c.height_d * c.bed.d; }
+
 // The warning for a loading too short for its lid (lid_landing_time), or empty.
 std::string short_loading_warning(const ShearCase& c, const ShearCell& cell);
 
