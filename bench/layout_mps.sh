@@ -31,6 +31,8 @@ mps_start() {
   export CUDA_MPS_PIPE_DIRECTORY=$mps_dir/pipe CUDA_MPS_LOG_DIRECTORY=$mps_dir/log
   mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
   nvidia-cuda-mps-control -d || { echo "MPS: the daemon did not start"; unset CUDA_MPS_PIPE_DIRECTORY CUDA_MPS_LOG_DIRECTORY; return 1; }
+  # the daemon makes its control pipe after -d returns; segforce looks for it at start (its warning)
+  for _ in $(seq 50); do [ -p "$CUDA_MPS_PIPE_DIRECTORY/control" ] && break; sleep 0.1; done
 }
 mps_stop() {
   echo quit | nvidia-cuda-mps-control || true
