@@ -69,21 +69,41 @@ RATE_SETS = {
         (1.5, 1.123e-05): (3.74e8, 4.41e8),
     },
 }
-# H100, commit f09c742 (the code of ea8b30a), 2026-12-25: bench/results/h100-b57ed1e,
-# campaign_fig3a_all-a-1.log, the same 204-member bench as h100-4b1ed66's all-b.log, on another
-# H100 machine. No six-batch run was made, so this set is h100-4b1ed66's scaled, rate by rate, by
-# the ratio of that run's time to this one's for the same part of the bench: phase A by its
-# group of that dt (1.256e-5: 6.1/4.9 s, 1.776e-5: 25.2/20.3, 2.512e-5: 3.9/3.2, 1.123e-5: 6.5/5.3)
-# and the fast lids by theirs (3 m/s: 4.9/4.0, 6 m/s: 5.0/4.0); phase B of the 188-member batch
-# 32.2/24.5 s, of the fast lids 3.2/2.8 and 3.5/3.1 s. Those are single runs on two machines.
-_SCALE_A = {1.256e-05: 6.1 / 4.9, 1.776e-05: 25.2 / 20.3, 2.512e-05: 3.9 / 3.2, 1.123e-05: 6.5 / 5.3}
-_SCALE_LID = {3.0: (4.9 / 4.0, 3.2 / 2.8), 6.0: (5.0 / 4.0, 3.5 / 3.1)}
-_SCALE_B_BIG = 32.2 / 24.5
-_SCALE_B_SMALL = 0.5 * (3.2 / 2.8 + 3.5 / 3.1)  # the small engines' phase B (only the fast lids' were run)
-RATE_SETS['h100-f09c742-scaled'] = {
-    k: ((a * _SCALE_LID[k[0]][0], b * _SCALE_LID[k[0]][1]) if k[0] in _SCALE_LID
-        else (a * _SCALE_A[k[1]], b * (_SCALE_B_BIG if k[1] == 1.776e-05 else _SCALE_B_SMALL)))
-    for k, (a, b) in RATE_SETS['h100-4b1ed66'].items()}
+# The same 204-member bench as h100-4b1ed66's all-b.log (the lids apart), run on other H100
+# machines; no six-batch run was made there, so each of these sets is h100-4b1ed66's scaled, rate
+# by rate, by the ratio of all-b.log's time to the run's for the same part of the bench: phase A by
+# its group of that dt and the fast lids' by theirs; phase B of the 188-member batch by its time,
+# the small engines' by the fast lids' mean. Single machines, so cross-machine ratios.
+#  4b1ed66 all-b.log: phase A groups 1.256e-5: 6.1 s, 1.776e-5: 25.2, 2.512e-5: 3.9, 1.123e-5: 6.5;
+#                     fast lids A 3 m/s 4.9, 6 m/s 5.0; phase B 188 members 32.2, fast lids 3.2, 3.5
+_ALL_B = ({1.256e-05: 6.1, 1.776e-05: 25.2, 2.512e-05: 3.9, 1.123e-05: 6.5}, {3.0: (4.9, 3.2), 6.0: (5.0, 3.5)}, 32.2)
+_SCALED = {
+    # f09c742 (the code of ea8b30a), 2026-12-25 (session 21): bench/results/h100-b57ed1e,
+    # campaign_fig3a_all-a-1.log
+    'h100-f09c742-scaled': ({1.256e-05: 4.9, 1.776e-05: 20.3, 2.512e-05: 3.2, 1.123e-05: 5.3},
+                            {3.0: (4.0, 2.8), 6.0: (4.0, 3.1)}, 24.5),
+    # f68b37e (the head's code but for a refactor), 2026-12-25 (session 22): bench/results/
+    # h100-f68b37e/layouts, apart-1.log and apart-2.log (--batch-speed-ratio 1.5), their means;
+    # a slower machine than f09c742's (the same bench 81 s against 72.6 s)
+    'h100-f68b37e-scaled': ({1.256e-05: 5.45, 1.776e-05: 23.7, 2.512e-05: 3.8, 1.123e-05: 5.95},
+                            {3.0: (4.55, 2.9), 6.0: (4.6, 3.3)}, 25.95),
+}
+
+
+def _scaled(times):
+    a_t, lid_t, b_big = times
+    b_small = 0.5 * sum(_ALL_B[1][v][1] / lid_t[v][1] for v in lid_t)  # the small engines' phase B
+    rates = {}
+    for k, (a, b) in RATE_SETS['h100-4b1ed66'].items():
+        lid, dt = k
+        if lid in lid_t:
+            rates[k] = (a * _ALL_B[1][lid][0] / lid_t[lid][0], b * _ALL_B[1][lid][1] / lid_t[lid][1])
+        else:
+            rates[k] = (a * _ALL_B[0][dt] / a_t[dt], b * (_ALL_B[2] / b_big if dt == 1.776e-05 else b_small))
+    curve = [(n, r * (_ALL_B[2] / b_big if n > 1e6 else b_small)) for n, r in RATE_CURVES_4B1ED66]
+    return rates, curve
+
+
 RATES = RATE_SETS['h100-4b1ed66']
 # Phase B rate (particle-steps/s) of a batch holding n spheres at lid 1.5 m/s, from the same calls:
 # the measured batches' (spheres, rate); the two 2.2e5 batches (rho = 1250, 5000) averaged.
@@ -92,15 +112,17 @@ RATE_CURVES = {
     'h100-ecc11d6': [(1.1e5, 4.36e8), (2.2e5, 5.93e8), (1.97e6, 1.11e9)],
     'h100-4b1ed66': [(1.1e5, 4.41e8), (2.2e5, 6.0e8), (1.97e6, 1.10e9)],
 }
-RATE_CURVES['h100-f09c742-scaled'] = [(n, r * (_SCALE_B_BIG if n > 1e6 else _SCALE_B_SMALL))
-                                      for n, r in RATE_CURVES['h100-4b1ed66']]
+RATE_CURVES_4B1ED66 = RATE_CURVES['h100-4b1ed66']
+for _name, _times in _SCALED.items():
+    RATE_SETS[_name], RATE_CURVES[_name] = _scaled(_times)
 RATE_CURVE = RATE_CURVES['h100-4b1ed66']
 # A batch whose running members have more than one time step runs slower per sphere than the
 # curve: its members of the largest dt set the rebuild pace of all (rho = 5000 rebuilt every 20
 # steps, rho = 2500 alone every 26). The factor is fitted to the one such batch measured, the
 # 188-member batch of bench/results/h100-4b1ed66/all-b.log (phase B 32.2 s), by this model.
 MIXED_DT_FACTOR = {'h200-697ef5e': 1.0, 'h100-ecc11d6': 1.0, 'h100-4b1ed66': 0.886,
-                   'h100-f09c742-scaled': 0.886}  # the big batch's curve point scaled by its own ratio
+                   'h100-f09c742-scaled': 0.886,  # the big batch's curve point scaled by its own ratio
+                   'h100-f68b37e-scaled': 0.886}
 MIXED = MIXED_DT_FACTOR['h100-4b1ed66']
 STOP = {0.5: 30, 0.75: 30, 1: 30, 1.25: 30, 1.5: 30, 2: 30, 2.5: 30, 3: 30, 4: 30, 5: 22.5, 6: 12.6, 8: 5}
 REPACK_BELOW = 0.9

@@ -10,7 +10,7 @@
 #   there: scripts/device.sh unpack && bench/layout_mps.sh .device/prebuilt/head/segforce OUT [ROUNDS]
 #
 # Round r runs apart, together, together-mps2, apart-mps2 (the last only in round 1, to keep the
-# call under its limit); a run that could not end before SEGFORCE_DEADLINE (s, default 560, counted
+# call under its limit), or the runs SEGFORCE_LAYOUT_RUNS names, in its order; a run that could not end before SEGFORCE_DEADLINE (s, default 560, counted
 # from this script's start) is skipped. Each run's log and its workers' logs go into
 # OUT/logs.tar.gz, the summary lines to stdout.
 set -uo pipefail
@@ -69,10 +69,17 @@ run_mps() {
 }
 
 for r in $(seq 1 "$rounds"); do
-  run "apart-$r" --batch-speed-ratio 1.5
-  run "together-$r"
-  run_mps "together-mps2-$r"
-  [ "$r" = 1 ] && run_mps "apart-mps2-$r" --batch-speed-ratio 1.5
+  runs=${SEGFORCE_LAYOUT_RUNS:-apart together together-mps2}
+  [ "$r" = 1 ] && [ -z "${SEGFORCE_LAYOUT_RUNS:-}" ] && runs="$runs apart-mps2"
+  for name in $runs; do
+    case "$name" in
+      apart) run "apart-$r" --batch-speed-ratio 1.5 ;;
+      together) run "together-$r" ;;
+      together-mps2) run_mps "together-mps2-$r" ;;
+      apart-mps2) run_mps "apart-mps2-$r" --batch-speed-ratio 1.5 ;;
+      *) echo "layout_mps.sh: SEGFORCE_LAYOUT_RUNS: no run '$name' (apart, together, together-mps2, apart-mps2)" >&2; exit 2 ;;
+    esac
+  done
 done
 tar -czf "$out/logs.tar.gz" -C "$out" logs && rm -rf "$logs"
 echo "layout_mps: done at $(($(date +%s) - t0)) s"
