@@ -1064,6 +1064,21 @@ TEST(CampaignWorkers, AnMpsDaemonIsSeenByItsControlPipe) {
   EXPECT_TRUE(segforce::mps_daemon_visible()) << "a control pipe";
   ASSERT_EQ(setenv("CUDA_MPS_PIPE_DIRECTORY", (dir / "absent").c_str(), 1), 0);
   EXPECT_FALSE(segforce::mps_daemon_visible()) << "a folder that does not exist";
+  // A daemon's pipe that appears a moment later (nvidia-cuda-mps-control -d returns before it
+  // makes it) is seen within the grace; none is given up on when the grace ends.
+  ASSERT_EQ(setenv("CUDA_MPS_PIPE_DIRECTORY", dir.c_str(), 1), 0);
+  fs::remove(dir / "control");
+  std::thread late([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    mkfifo((dir / "control").c_str(), 0600);
+  });
+  EXPECT_FALSE(segforce::mps_daemon_visible()) << "no grace: the pipe is not there yet";
+  EXPECT_TRUE(segforce::mps_daemon_visible(std::chrono::seconds(10))) << "the pipe made 0.3 s later";
+  late.join();
+  fs::remove(dir / "control");
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(segforce::mps_daemon_visible(std::chrono::milliseconds(200))) << "no pipe within the grace";
+  EXPECT_GE(std::chrono::steady_clock::now() - t0, std::chrono::milliseconds(200)) << "gave up before the grace ended";
   if (before) setenv("CUDA_MPS_PIPE_DIRECTORY", saved.c_str(), 1);
   else unsetenv("CUDA_MPS_PIPE_DIRECTORY");
   fs::remove_all(dir);

@@ -139,11 +139,16 @@ ResultsTable merge_shard_tables(const Campaign& c, const std::vector<std::string
   return merge_results_tables(parts, conflicts);
 }
 
-bool mps_daemon_visible() {
+bool mps_daemon_visible(std::chrono::milliseconds grace) {
   const char* dir = std::getenv("CUDA_MPS_PIPE_DIRECTORY");
-  const fs::path pipes = dir && *dir ? dir : "/tmp/nvidia-mps";
-  std::error_code ec;
-  return fs::is_fifo(pipes / "control", ec);
+  const fs::path pipe = fs::path(dir && *dir ? dir : "/tmp/nvidia-mps") / "control";
+  const auto until = std::chrono::steady_clock::now() + grace;
+  for (;;) {
+    std::error_code ec;
+    if (fs::is_fifo(pipe, ec)) return true;
+    if (std::chrono::steady_clock::now() >= until) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
 }
 
 std::size_t test_worker_die_after() {

@@ -26,6 +26,7 @@
 #include "host/campaign/campaign.hpp"
 #include "host/campaign/table.hpp"
 
+#include <chrono>
 #include <cstdio>
 #include <string>
 #include <vector>
@@ -86,8 +87,10 @@ ResultsTable merge_shard_tables(const Campaign& c, const std::vector<std::string
 // Whether an NVIDIA MPS control daemon is visible to this process: a `control` pipe (a FIFO) in
 // the folder its clients use, CUDA_MPS_PIPE_DIRECTORY when set and not empty, else /tmp/nvidia-mps
 // (a folder left by a daemon that quit holds no pipe). Without one, several workers on one device
-// take turns on it (`--workers-per-gpu`, checked on CUDA builds only).
-bool mps_daemon_visible();
+// take turns on it (`--workers-per-gpu`, checked on CUDA builds only). A daemon started with
+// `nvidia-cuda-mps-control -d` makes its pipe a moment after that command returns, so a pipe not
+// there yet is looked for again every 50 ms for up to `grace` (0: one look).
+bool mps_daemon_visible(std::chrono::milliseconds grace = std::chrono::milliseconds(0));
 
 // Test only: SEGFORCE_TEST_WORKER_DIE_AFTER=M makes worker 1 of a pool, on its first attempt,
 // kill itself after writing M finished member files (CampaignOptions::test_die_after); 0 in any

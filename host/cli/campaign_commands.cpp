@@ -280,7 +280,7 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
     o.devices = requested;
     o.device_ids = !host_backend();
 #if defined(KOKKOS_ENABLE_CUDA)
-    if (workers_per_device_ > 1 && !mps_daemon_visible())
+    if (workers_per_device_ > 1 && !mps_daemon_visible(std::chrono::seconds(2)))
       std::fprintf(stderr,
                    "segforce: warning: --workers-per-gpu %d without an MPS daemon (no control pipe in "
                    "CUDA_MPS_PIPE_DIRECTORY, or /tmp/nvidia-mps when that is unset): the workers then take turns "
