@@ -9,7 +9,7 @@ batch throughputs (bench/RESULTS.md, "The whole Fig. 3a campaign at production l
   python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES] [--split-dt] [--lids-together]
 
 RATES names a set of measured rates below (default: h100-4b1ed66, whose ratios the others
-rescale; h100-f09c742-scaled is the newest). A prod.txt of lids together (one batch of 1.5-6 m/s)
+rescale; h100-f68b37e-scaled is the newest). A prod.txt of lids together (one batch of 1.5-6 m/s)
 needs --lids-together: without it the batch is costed at its fastest lid's small-engine rate.
 --split-dt plans each batch's members of different time steps as batches of their own (the plan of segforce
 before its per-system dt, 2026-12-22): both layouts from one dry run. --lids-together costs a batch
@@ -84,7 +84,7 @@ _SCALED = {
                             {3.0: (4.0, 2.8), 6.0: (4.0, 3.1)}, 24.5),
     # f68b37e (the head's code but for a refactor), 2026-12-25 (session 22): bench/results/
     # h100-f68b37e/layouts, apart-1.log and apart-2.log (--batch-speed-ratio 1.5), their means;
-    # a slower machine than f09c742's (the same bench 81 s against 72.6 s)
+    # a slower machine than f09c742's (the same bench 82.1 and 79.7 s against 72.6 s)
     'h100-f68b37e-scaled': ({1.256e-05: 5.45, 1.776e-05: 23.7, 2.512e-05: 3.8, 1.123e-05: 5.95},
                             {3.0: (4.55, 2.9), 6.0: (4.6, 3.3)}, 25.95),
 }

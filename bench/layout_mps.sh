@@ -14,7 +14,7 @@
 # from this script's start) is skipped. Each run's log and its workers' logs go into
 # OUT/logs.tar.gz, the summary lines to stdout.
 set -uo pipefail
-[ $# -ge 2 ] || { sed -n '2,16p' "$0"; exit 2; }
+[ $# -ge 2 ] || { sed -n '2,15p' "$0"; exit 2; }
 exe=$1 out=$2 rounds=${3:-2}
 file=${SEGFORCE_LAYOUT_FILE:-bench/campaign_fig3a_all.toml}
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -29,10 +29,11 @@ mps_dir=/tmp/segforce-mps
 mps_start() {
   command -v nvidia-cuda-mps-control >/dev/null || { echo "MPS: no nvidia-cuda-mps-control"; return 1; }
   export CUDA_MPS_PIPE_DIRECTORY=$mps_dir/pipe CUDA_MPS_LOG_DIRECTORY=$mps_dir/log
+  rm -rf "$CUDA_MPS_LOG_DIRECTORY"  # each run's control.log its own
   mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
   nvidia-cuda-mps-control -d || { echo "MPS: the daemon did not start"; unset CUDA_MPS_PIPE_DIRECTORY CUDA_MPS_LOG_DIRECTORY; return 1; }
-  # the daemon makes its control pipe after -d returns; segforce looks for it at start (its warning)
-  for _ in $(seq 50); do [ -p "$CUDA_MPS_PIPE_DIRECTORY/control" ] && break; sleep 0.1; done
+  # the daemon may make its control socket after -d returns; segforce looks for it at start
+  for _ in $(seq 50); do [ -S "$CUDA_MPS_PIPE_DIRECTORY/control" ] && break; sleep 0.1; done
 }
 mps_stop() {
   echo quit | nvidia-cuda-mps-control || true

@@ -23,6 +23,7 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <future>
@@ -30,7 +31,9 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/un.h>
 #include <sys/wait.h>
 #include <thread>
 #include <unistd.h>
@@ -1048,36 +1051,61 @@ TEST(CampaignWorkers, SeveralPerDeviceGoRoundTheDevices) {
   EXPECT_FALSE(fs::exists(c.member_dir)) << "a dry run ran something";
 }
 
+// A listening UNIX domain socket at `path`, as an MPS control daemon makes (-1 on failure).
+int unix_socket_at(const fs::path& path) {
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  if (path.native().size() >= sizeof(addr.sun_path)) return -1;
+  std::strcpy(addr.sun_path, path.c_str());
+  const int fd = socket(AF_UNIX, SOCK_STREAM, 0);
+  if (fd < 0) return -1;
+  if (bind(fd, reinterpret_cast<const sockaddr*>(&addr), sizeof(addr)) != 0 || listen(fd, 1) != 0) {
+    close(fd);
+    return -1;
+  }
+  return fd;
+}
+
 // The MPS check behind --workers-per-gpu's warning (a CUDA build's; the check itself is
-// backend-free). Reference: an MPS daemon makes its control pipe a FIFO named `control` in
-// CUDA_MPS_PIPE_DIRECTORY; a regular file of that name or an empty folder is no daemon.
-TEST(CampaignWorkers, AnMpsDaemonIsSeenByItsControlPipe) {
+// backend-free). Reference: an MPS control daemon listens on a UNIX domain socket named `control`
+// in CUDA_MPS_PIPE_DIRECTORY (its log: "Starting control daemon using socket DIR/control"; the
+// check looked for a FIFO until 2026-12-25 and so missed every real daemon); a FIFO of that name
+// is taken too, a regular file or an empty folder is no daemon.
+TEST(CampaignWorkers, AnMpsDaemonIsSeenByItsControlSocket) {
   const char* before = std::getenv("CUDA_MPS_PIPE_DIRECTORY");
   const std::string saved = before ? before : "";
   const fs::path dir = fresh_dir("mps");
+  const fs::path control = dir / "control";
   ASSERT_EQ(setenv("CUDA_MPS_PIPE_DIRECTORY", dir.c_str(), 1), 0);
   EXPECT_FALSE(segforce::mps_daemon_visible()) << "an empty folder";
-  std::ofstream(dir / "control") << "not a pipe\n";
+  std::ofstream(control) << "not a socket\n";
   EXPECT_FALSE(segforce::mps_daemon_visible()) << "a regular file named control";
-  fs::remove(dir / "control");
-  ASSERT_EQ(mkfifo((dir / "control").c_str(), 0600), 0);
-  EXPECT_TRUE(segforce::mps_daemon_visible()) << "a control pipe";
+  fs::remove(control);
+  int fd = unix_socket_at(control);
+  ASSERT_GE(fd, 0) << "could not make a UNIX socket at " << control;
+  EXPECT_TRUE(segforce::mps_daemon_visible()) << "a control socket, as the daemon makes";
+  close(fd);
+  fs::remove(control);
+  ASSERT_EQ(mkfifo(control.c_str(), 0600), 0);
+  EXPECT_TRUE(segforce::mps_daemon_visible()) << "a control FIFO";
+  fs::remove(control);
   ASSERT_EQ(setenv("CUDA_MPS_PIPE_DIRECTORY", (dir / "absent").c_str(), 1), 0);
   EXPECT_FALSE(segforce::mps_daemon_visible()) << "a folder that does not exist";
-  // A daemon's pipe that appears a moment later (nvidia-cuda-mps-control -d returns before it
-  // makes it) is seen within the grace; none is given up on when the grace ends.
+  // A daemon's socket that appears a moment later (nvidia-cuda-mps-control -d may return before
+  // it makes it) is seen within the grace; none is given up on when the grace ends.
   ASSERT_EQ(setenv("CUDA_MPS_PIPE_DIRECTORY", dir.c_str(), 1), 0);
-  fs::remove(dir / "control");
   std::thread late([&] {
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
-    mkfifo((dir / "control").c_str(), 0600);
+    fd = unix_socket_at(control);
   });
-  EXPECT_FALSE(segforce::mps_daemon_visible()) << "no grace: the pipe is not there yet";
-  EXPECT_TRUE(segforce::mps_daemon_visible(std::chrono::seconds(10))) << "the pipe made 0.3 s later";
+  EXPECT_FALSE(segforce::mps_daemon_visible()) << "no grace: the socket is not there yet";
+  EXPECT_TRUE(segforce::mps_daemon_visible(std::chrono::seconds(10))) << "the socket made 0.3 s later";
   late.join();
-  fs::remove(dir / "control");
+  EXPECT_GE(fd, 0) << "could not make the late socket";
+  if (fd >= 0) close(fd);
+  fs::remove(control);
   const auto t0 = std::chrono::steady_clock::now();
-  EXPECT_FALSE(segforce::mps_daemon_visible(std::chrono::milliseconds(200))) << "no pipe within the grace";
+  EXPECT_FALSE(segforce::mps_daemon_visible(std::chrono::milliseconds(200))) << "no socket within the grace";
   EXPECT_GE(std::chrono::steady_clock::now() - t0, std::chrono::milliseconds(200)) << "gave up before the grace ended";
   if (before) setenv("CUDA_MPS_PIPE_DIRECTORY", saved.c_str(), 1);
   else unsetenv("CUDA_MPS_PIPE_DIRECTORY");

@@ -141,11 +141,12 @@ ResultsTable merge_shard_tables(const Campaign& c, const std::vector<std::string
 
 bool mps_daemon_visible(std::chrono::milliseconds grace) {
   const char* dir = std::getenv("CUDA_MPS_PIPE_DIRECTORY");
-  const fs::path pipe = fs::path(dir && *dir ? dir : "/tmp/nvidia-mps") / "control";
+  const fs::path control = fs::path(dir && *dir ? dir : "/tmp/nvidia-mps") / "control";
   const auto until = std::chrono::steady_clock::now() + grace;
   for (;;) {
     std::error_code ec;
-    if (fs::is_fifo(pipe, ec)) return true;
+    const fs::file_status st = fs::status(control, ec);
+    if (fs::is_socket(st) || fs::is_fifo(st)) return true;
     if (std::chrono::steady_clock::now() >= until) return false;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }

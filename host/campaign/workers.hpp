@@ -84,12 +84,13 @@ std::string worker_log_path(const std::string& table, const Shard& shard);
 ResultsTable merge_shard_tables(const Campaign& c, const std::vector<std::string>& paths,
                                 std::vector<std::string>* conflicts);
 
-// Whether an NVIDIA MPS control daemon is visible to this process: a `control` pipe (a FIFO) in
-// the folder its clients use, CUDA_MPS_PIPE_DIRECTORY when set and not empty, else /tmp/nvidia-mps
-// (a folder left by a daemon that quit holds no pipe). Without one, several workers on one device
-// take turns on it (`--workers-per-gpu`, checked on CUDA builds only). A daemon started with
-// `nvidia-cuda-mps-control -d` makes its pipe a moment after that command returns, so a pipe not
-// there yet is looked for again every 50 ms for up to `grace` (0: one look).
+// Whether an NVIDIA MPS control daemon is visible to this process: its `control` socket (a UNIX
+// domain socket; a FIFO is taken too) in the folder its clients use, CUDA_MPS_PIPE_DIRECTORY when
+// set and not empty, else /tmp/nvidia-mps (a folder left by a daemon that quit holds none).
+// Without one, several workers on one device take turns on it (`--workers-per-gpu`, checked on
+// CUDA builds only). A daemon started with `nvidia-cuda-mps-control -d` may make its socket a
+// moment after that command returns, so one not there yet is looked for again every 50 ms for up
+// to `grace` (0: one look).
 bool mps_daemon_visible(std::chrono::milliseconds grace = std::chrono::milliseconds(0));
 
 // Test only: SEGFORCE_TEST_WORKER_DIE_AFTER=M makes worker 1 of a pool, on its first attempt,

@@ -282,7 +282,7 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
 #if defined(KOKKOS_ENABLE_CUDA)
     if (workers_per_device_ > 1 && !mps_daemon_visible(std::chrono::seconds(2)))
       std::fprintf(stderr,
-                   "segforce: warning: --workers-per-gpu %d without an MPS daemon (no control pipe in "
+                   "segforce: warning: --workers-per-gpu %d without an MPS daemon (no control socket in "
                    "CUDA_MPS_PIPE_DIRECTORY, or /tmp/nvidia-mps when that is unset): the workers then take turns "
                    "on each device, which was slower than one worker per device (bench/RESULTS.md); start one "
                    "with nvidia-cuda-mps-control -d (docs/campaigns.md)\n",
