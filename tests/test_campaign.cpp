@@ -335,6 +335,8 @@ TEST(CampaignShard, ShardsAreDisjointAndCoverTheCampaign) {
   const std::string slurm = segforce::slurm_script(c, 4, "/opt/segforce");
   EXPECT_NE(slurm.find("#SBATCH --array=1-4"), std::string::npos) << slurm;
   EXPECT_NE(slurm.find("--shard \"${SLURM_ARRAY_TASK_ID}/4\""), std::string::npos) << slurm;
+  // not -q: the task's output file is a log, and its progress lines are what a user watches
+  EXPECT_NE(slurm.find("--shard \"${SLURM_ARRAY_TASK_ID}/4\"\n"), std::string::npos) << slurm;
   EXPECT_NE(slurm.find("out/s.shard-4-of-4.h5"), std::string::npos) << slurm;  // the merge line
 }
 
@@ -998,11 +1000,16 @@ TEST(CampaignWorkers, RefusesBadGpusNamingTheAllowedRange) {
   EXPECT_FALSE(fs::exists(c.member_dir)) << "a refused command ran something";
   // --dry-run lists the workers' commands; more workers than members are not started
   std::string out;
-  ASSERT_EQ(shell(base + " --gpus 5 --dry-run --batch 2", &out), 0) << out;
+  ASSERT_EQ(shell(base + " --gpus 5 --dry-run --batch 2 -q", &out), 0) << out;
   EXPECT_NE(out.find("3 workers, one per member"), std::string::npos) << out;
   EXPECT_NE(out.find("campaign " + (dir / "campaign.toml").string() + " --shard 3/3 -o " +
                      (dir / "table.shard-3-of-3.h5").string() + " -q --batch 2"),
             std::string::npos) << out;
+  // without -q the workers are not quiet: their logs get the progress lines (a line a minute)
+  ASSERT_EQ(shell(base + " --gpus 5 --dry-run --batch 2", &out), 0) << out;
+  EXPECT_NE(out.find("--shard 3/3 -o " + (dir / "table.shard-3-of-3.h5").string() + " --batch 2"),
+            std::string::npos) << out;
+  EXPECT_EQ(out.find(" -q"), std::string::npos) << out;
   ASSERT_EQ(shell(base + " --gpus all --dry-run", &out), 0) << out;
   EXPECT_NE(out.find("on 1 worker process"), std::string::npos) << out;  // all = 1 on the CPU
   // K per device: N x K shards (on the CPU, K more workers sharing the cores)

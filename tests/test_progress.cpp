@@ -16,6 +16,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <string>
+#include <utility>
 
 namespace {
 
@@ -166,6 +167,91 @@ TEST(Progress, DisabledPrintsNothingOnATerminal) {
   p.update(0.5, 100);
   p.finish();
   EXPECT_EQ(term.text(), "");
+}
+
+// stderr into a temporary file for the test's scope (not a terminal: a log, a Slurm job's output);
+// text() is what was written to it.
+class FileStderr {
+ public:
+  FileStderr() {
+    file_ = std::tmpfile();
+    if (!file_) return;
+    std::fflush(stderr);
+    saved_ = dup(STDERR_FILENO);
+    dup2(fileno(file_), STDERR_FILENO);
+  }
+  ~FileStderr() {
+    restore();
+    if (file_) std::fclose(file_);
+  }
+  bool ok() const { return saved_ >= 0; }
+  void restore() {
+    if (saved_ < 0) return;
+    std::fflush(stderr);
+    dup2(saved_, STDERR_FILENO);
+    close(saved_);
+    saved_ = -1;
+  }
+  std::string text() {
+    restore();
+    std::string out;
+    std::rewind(file_);
+    char buf[4096];
+    for (std::size_t k; (k = std::fread(buf, 1, sizeof buf, file_)) > 0;) out.append(buf, k);
+    return out;
+  }
+
+ private:
+  std::FILE* file_ = nullptr;
+  int saved_ = -1;
+};
+
+// Reference: update()'s documented behaviour when stderr is not a terminal: a line of its own
+// (ending in a newline, no carriage return) at most every log_interval_s of the clock, with
+// reading()'s numbers and the wall time so far. Here 1000 spheres over 10 s of simulated time:
+// at 60 s of wall, 1000 steps and a quarter done: 1000/60 = 16.7 steps/s, 1.67e4 particle-steps/s,
+// ETA 60 x 0.75 / 0.25 = 180 s; at 120 s, 2000 steps and half done: ETA 120 s.
+TEST(Progress, ALogGetsALineOfItsOwnEveryInterval) {
+  FileStderr log;
+  ASSERT_TRUE(log.ok());
+  double now = 0.0;
+  Progress p(10.0, 1000, true, [&] { return now; }, 60);
+  now = 30;
+  p.update(1.0, 100);  // too soon
+  now = 60;
+  p.update(2.5, 1000);
+  now = 100;
+  p.update(3.0, 1200);  // 40 s after the last line: too soon
+  now = 120;
+  p.update(5.0, 2000);
+  p.finish();
+  const std::string out = log.text();
+  EXPECT_EQ(count(out, "progress: "), 2u) << out;
+  EXPECT_EQ(count(out, "\n"), 2u) << out;
+  EXPECT_EQ(out.find('\r'), std::string::npos) << "no carriage return in a log";
+  EXPECT_NE(out.find("  progress: t = 2.5000 / 10.0000 s   25.0%  17 steps/s  1.67e+04 particle-steps/s  60 s so far, "
+                     "ETA 180 s\n"),
+            std::string::npos)
+      << out;
+  EXPECT_NE(out.find("t = 5.0000 / 10.0000 s   50.0%  17 steps/s  1.67e+04 particle-steps/s  120 s so far, ETA 120 s\n"),
+            std::string::npos)
+      << out;
+}
+
+// Reference: the same; -q (enabled = false) and an interval of 0 print nothing to a log.
+TEST(Progress, ALogGetsNothingWhenQuietOrWithoutAnInterval) {
+  for (const auto& [enabled, interval] : {std::pair{false, 60.0}, std::pair{true, 0.0}}) {
+    FileStderr log;
+    ASSERT_TRUE(log.ok());
+    double now = 0.0;
+    Progress p(1.0, 1000, enabled, [&] { return now; }, interval);
+    for (int k = 1; k <= 5; ++k) {
+      now = 100.0 * k;
+      p.update(0.1 * k, 100 * k);
+    }
+    p.finish();
+    EXPECT_EQ(log.text(), "") << "enabled " << enabled << ", interval " << interval;
+  }
 }
 
 }  // namespace

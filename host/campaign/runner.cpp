@@ -508,7 +508,8 @@ std::string slurm_script(const Campaign& c, int shards, const std::string& exe) 
   s += "set -euo pipefail\n";
   s += "SEGFORCE=${SEGFORCE:-" + exe + "}\n";
   s += "# Slurm exposes the task's GPU as device 0 (CUDA_VISIBLE_DEVICES).\n";
-  s += "\"$SEGFORCE\" --device-id 0 campaign " + file + " --shard \"${SLURM_ARRAY_TASK_ID}/" + n + "\" -q\n";
+  s += "# Without -q each task's output file gets a progress line with its ETA every minute.\n";
+  s += "\"$SEGFORCE\" --device-id 0 campaign " + file + " --shard \"${SLURM_ARRAY_TASK_ID}/" + n + "\"\n";
   return s;
 }
 

@@ -185,7 +185,8 @@ WorkerPoolRun run_campaign_workers(const Campaign& c, const WorkerPoolOptions& o
     if (o.device_ids) w.args.insert(w.args.end(), {"--device-id", std::to_string(w.out.device)});
     if (o.threads_per_worker > 0) w.args.insert(w.args.end(), {"--threads", std::to_string(o.threads_per_worker)});
     const std::string shard = std::to_string(k) + "/" + std::to_string(o.workers);
-    w.args.insert(w.args.end(), {"campaign", o.campaign_file, "--shard", shard, "-o", w.out.table, "-q"});
+    w.args.insert(w.args.end(), {"campaign", o.campaign_file, "--shard", shard, "-o", w.out.table});
+    if (o.quiet) w.args.emplace_back("-q");
     w.args.insert(w.args.end(), o.extra_args.begin(), o.extra_args.end());
   }
   std::fprintf(o.log, "campaign %s: %zu members on %d worker process%s (%s), %s, up to %d restart%s each\n",

@@ -44,6 +44,7 @@ struct WorkerPoolOptions {
   std::vector<std::string> extra_args;  // appended to every worker's campaign command (--batch ...)
   std::string table;             // the campaign's table; the shard tables and logs go beside it
   bool dry_run = false;          // print the workers' commands, start nothing
+  bool quiet = true;             // pass -q: no progress lines in the workers' logs (else one a minute)
   std::FILE* log = stdout;
 };
 

@@ -136,7 +136,7 @@ CampaignCommands::CampaignCommands(CLI::App& app) {
   campaign_->add_flag("--collect", collect_, "write the table from the member files only, run nothing");
   campaign_->add_option("--slurm", slurm_, "print a Slurm job-array script of N shards (one GPU each), run nothing");
   campaign_->add_option("--merge", merge_, "merge these shard tables into the campaign's table, run nothing");
-  campaign_->add_flag("-q,--quiet", quiet_, "no progress line");
+  campaign_->add_flag("-q,--quiet", quiet_, "no progress line (on a terminal) or lines (to a log, every 60 s)");
 
   fit_ = app.add_subcommand("fit", "fit f(R) to F/(phi rho g V_i) of campaign results tables");
   fit_->add_option("tables", tables_, "results tables (segforce campaign)")->required()->check(CLI::ExistingFile);
@@ -299,6 +299,7 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
       o.extra_args.insert(o.extra_args.end(), {"--batch-speed-ratio", shortest_exact(batch_speed_ratio_)});
     o.table = campaign_table_path(c, Shard{}, output_);
     o.dry_run = dry_run_;
+    o.quiet = quiet_;  // a worker's log gets its progress lines unless -q
     if (o.workers < wanted)
       std::printf("--gpus %s: %d workers, one per member (the campaign has %zu)\n", gpus_.c_str(), o.workers,
                   c.members.size());

@@ -37,7 +37,7 @@ int main(int argc, char** argv) {
   bool quiet = false;
   run->add_option("case", case_path, "case file")->required()->check(CLI::ExistingFile);
   run->add_option("-o,--output", output, "output HDF5 file (overrides run.output)");
-  run->add_flag("-q,--quiet", quiet, "no progress line");
+  run->add_flag("-q,--quiet", quiet, "no progress line (on a terminal) or lines (to a log, every 60 s)");
   std::string restart;
   double stop_at = -1;
   run->add_option("--restart", restart, "continue from this checkpoint (same case; [output] may change)")
@@ -56,7 +56,7 @@ int main(int argc, char** argv) {
       ->required()
       ->check(CLI::ExistingFile);
   rheo->add_option("-o,--output", rheo_output, "output HDF5 table (overrides run.output)");
-  rheo->add_flag("-q,--quiet", rheo_quiet, "no progress line");
+  rheo->add_flag("-q,--quiet", rheo_quiet, "no progress line (on a terminal) or lines (to a log, every 60 s)");
 
   auto* summary = app.add_subcommand("summary", "print the resolved case and the results of an output file");
   std::string summary_path;

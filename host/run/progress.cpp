@@ -12,9 +12,9 @@ double steady_seconds() {
 }
 }  // namespace
 
-Progress::Progress(double t_end, long particles, bool enabled, Clock clock)
-    : t_end_(t_end), particles_(particles), enabled_(enabled && isatty(STDERR_FILENO)),
-      clock_(clock ? std::move(clock) : Clock(steady_seconds)), start_(clock_()), stretch_start_(start_), last_(start_) {}
+Progress::Progress(double t_end, long particles, bool enabled, Clock clock, double log_interval_s)
+    : t_end_(t_end), particles_(particles), enabled_(enabled), terminal_(isatty(STDERR_FILENO) != 0),
+      log_interval_(log_interval_s), clock_(clock ? std::move(clock) : Clock(steady_seconds)), start_(clock_()), stretch_start_(start_), last_(start_) {}
 
 double Progress::elapsed_s() const { return clock_() - start_; }
 
@@ -37,15 +37,20 @@ ProgressReading Progress::reading(double t_sim, long steps_done) const {
 }
 
 void Progress::update(double t_sim, long steps_done) {
-  if (!enabled_) return;
+  if (!enabled_ || (!terminal_ && !(log_interval_ > 0))) return;
   const double now = clock_();
-  if (now - last_ < 0.5) return;
+  if (now - last_ < (terminal_ ? 0.5 : log_interval_)) return;
   last_ = now;
   const ProgressReading r = reading(t_sim, steps_done);
-  std::fprintf(stderr, "\r  t = %.4f / %.4f s  %5.1f%%  %8.0f steps/s  %.3g particle-steps/s  ETA %6.0f s   ", r.t_sim,
-               t_end_, 100 * r.fraction, r.steps_per_s, r.particle_steps_per_s, r.eta_s);
+  if (terminal_) {
+    std::fprintf(stderr, "\r  t = %.4f / %.4f s  %5.1f%%  %8.0f steps/s  %.3g particle-steps/s  ETA %6.0f s   ",
+                 r.t_sim, t_end_, 100 * r.fraction, r.steps_per_s, r.particle_steps_per_s, r.eta_s);
+    printed_ = true;
+  } else {
+    std::fprintf(stderr, "  progress: t = %.4f / %.4f s  %5.1f%%  %.0f steps/s  %.3g particle-steps/s  %.0f s so far, ETA %.0f s\n",
+                 r.t_sim, t_end_, 100 * r.fraction, r.steps_per_s, r.particle_steps_per_s, now - start_, r.eta_s);
+  }
   std::fflush(stderr);
-  printed_ = true;
 }
 
 void Progress::finish() {

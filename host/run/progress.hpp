@@ -1,6 +1,8 @@
 #pragma once
-// One progress line, rewritten in place on a terminal (simulated time, steps/s,
-// particle-steps/s, ETA); silent when stderr is not a terminal (logs, CI).
+// One progress line (simulated time, steps/s, particle-steps/s, ETA): rewritten in place on a
+// terminal, at most every 0.5 s; when stderr is not a terminal (a log file, a Slurm job's output,
+// CI), a line of its own every log_interval_s of wall time (default 60 s; 0: none), so that a
+// long run's log shows how far it is and when it will end.
 #include <functional>
 
 namespace segforce {
@@ -18,7 +20,8 @@ class Progress {
  public:
   // Seconds on a monotonic clock; the default is std::chrono::steady_clock (tests pass their own).
   using Clock = std::function<double()>;
-  Progress(double t_end, long particles, bool enabled, Clock clock = {});
+  static constexpr double kLogInterval = 60;  // s
+  Progress(double t_end, long particles, bool enabled, Clock clock = {}, double log_interval_s = kLogInterval);
   void update(double t_sim, long steps_done);
   // Adds t0 to every later update's t_sim: a run of several engines one after the other (a
   // campaign batch's phase-A groups) shows one clock that ends at t_end.
@@ -35,7 +38,8 @@ class Progress {
  private:
   double t_end_, offset_ = 0;
   long particles_;
-  bool enabled_;
+  bool enabled_, terminal_;
+  double log_interval_;
   Clock clock_;
   long steps0_ = 0;
   double start_, stretch_start_, last_;
