@@ -82,24 +82,11 @@ TEST(Progress, NoWallTimeYetGivesZeroRatesNotInfinity) {
   EXPECT_DOUBLE_EQ(q.fraction, 0.5);
 }
 
-// stderr on the slave side of a pseudo-terminal for the test's scope, so that isatty() is true
-// as on a user's terminal; text() is what reached the terminal.
-class TerminalStderr {
+// stderr sent to another file descriptor until restore() or the end of the scope.
+class StderrRedirect {
  public:
-  TerminalStderr() {
-    master_ = posix_openpt(O_RDWR | O_NOCTTY);
-    if (master_ < 0 || grantpt(master_) != 0 || unlockpt(master_) != 0) return;
-    slave_ = open(ptsname(master_), O_RDWR | O_NOCTTY);
-    if (slave_ < 0) return;
-    std::fflush(stderr);
-    saved_ = dup(STDERR_FILENO);
-    dup2(slave_, STDERR_FILENO);
-  }
-  ~TerminalStderr() {
-    restore();
-    if (slave_ >= 0) close(slave_);
-    if (master_ >= 0) close(master_);
-  }
+  StderrRedirect(const StderrRedirect&) = delete;
+  StderrRedirect& operator=(const StderrRedirect&) = delete;
   bool ok() const { return saved_ >= 0; }
   void restore() {
     if (saved_ < 0) return;
@@ -107,6 +94,35 @@ class TerminalStderr {
     dup2(saved_, STDERR_FILENO);
     close(saved_);
     saved_ = -1;
+  }
+
+ protected:
+  StderrRedirect() = default;
+  ~StderrRedirect() { restore(); }
+  void redirect_to(int fd) {
+    std::fflush(stderr);
+    saved_ = dup(STDERR_FILENO);
+    dup2(fd, STDERR_FILENO);
+  }
+
+ private:
+  int saved_ = -1;
+};
+
+// stderr on the slave side of a pseudo-terminal for the test's scope, so that isatty() is true
+// as on a user's terminal; text() is what reached the terminal.
+class TerminalStderr : public StderrRedirect {
+ public:
+  TerminalStderr() {
+    master_ = posix_openpt(O_RDWR | O_NOCTTY);
+    if (master_ < 0 || grantpt(master_) != 0 || unlockpt(master_) != 0) return;
+    slave_ = open(ptsname(master_), O_RDWR | O_NOCTTY);
+    if (slave_ >= 0) redirect_to(slave_);
+  }
+  ~TerminalStderr() {
+    restore();
+    if (slave_ >= 0) close(slave_);
+    if (master_ >= 0) close(master_);
   }
   std::string text() {
     restore();
@@ -122,7 +138,7 @@ class TerminalStderr {
   }
 
  private:
-  int master_ = -1, slave_ = -1, saved_ = -1;
+  int master_ = -1, slave_ = -1;
 };
 
 std::size_t count(const std::string& s, const std::string& what) {
@@ -171,26 +187,14 @@ TEST(Progress, DisabledPrintsNothingOnATerminal) {
 
 // stderr into a temporary file for the test's scope (not a terminal: a log, a Slurm job's output);
 // text() is what was written to it.
-class FileStderr {
+class FileStderr : public StderrRedirect {
  public:
-  FileStderr() {
-    file_ = std::tmpfile();
-    if (!file_) return;
-    std::fflush(stderr);
-    saved_ = dup(STDERR_FILENO);
-    dup2(fileno(file_), STDERR_FILENO);
+  FileStderr() : file_(std::tmpfile()) {
+    if (file_) redirect_to(fileno(file_));
   }
   ~FileStderr() {
     restore();
     if (file_) std::fclose(file_);
-  }
-  bool ok() const { return saved_ >= 0; }
-  void restore() {
-    if (saved_ < 0) return;
-    std::fflush(stderr);
-    dup2(saved_, STDERR_FILENO);
-    close(saved_);
-    saved_ = -1;
   }
   std::string text() {
     restore();
@@ -203,7 +207,6 @@ class FileStderr {
 
  private:
   std::FILE* file_ = nullptr;
-  int saved_ = -1;
 };
 
 // Reference: update()'s documented behaviour when stderr is not a terminal: a line of its own
