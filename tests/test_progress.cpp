@@ -102,7 +102,10 @@ class StderrRedirect {
   void redirect_to(int fd) {
     std::fflush(stderr);
     saved_ = dup(STDERR_FILENO);
-    dup2(fd, STDERR_FILENO);
+    if (saved_ >= 0 && dup2(fd, STDERR_FILENO) < 0) {  // not redirected: ok() says so
+      close(saved_);
+      saved_ = -1;
+    }
   }
 
  private:

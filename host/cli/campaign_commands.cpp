@@ -315,6 +315,7 @@ int CampaignCommands::run_workers(int threads, int device_id) const {
                         (workers_per_device_ > 1 ? " --workers-per-gpu " + std::to_string(workers_per_device_) : "") +
                         (output_.empty() ? "" : " -o " + output_);
     for (const std::string& a : o.extra_args) again += " " + a;  // the batch options, as the workers got them
+    if (quiet_) again += " -q";
     if (r.stop_signal != 0) {
       std::fprintf(stderr, "segforce: campaign stopped by signal %d; finished members are kept; resume with: %s\n",
                    r.stop_signal, again.c_str());

@@ -153,7 +153,7 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
     if (p.step % steps_per_sample == 0 || p.step == max_steps) {
       const auto diag = engine.diagnostics();
       const std::string warn = engine.check(diag);
-      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s", warn.c_str());
+      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s\n", warn.c_str());
       p.last_warning = warn;
       const Diagnostics& g = diag[0];
       p.kinetic_per_particle_mgd = (g.kinetic_translational + g.kinetic_rotational) / c.particles / ke_scale;

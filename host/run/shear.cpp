@@ -373,7 +373,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
     if ((step + 1) % ts_every == 0) {
       const auto diag = engine.diagnostics();
       const std::string warn = engine.check(diag);
-      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s", warn.c_str());
+      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s\n", warn.c_str());
       p.last_warning = warn;
       const double ratio = servo->last_force() / (c.pressure * area);
       p.series.append("/timeseries/time", engine.time());
