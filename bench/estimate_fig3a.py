@@ -74,9 +74,9 @@ RATE_SETS = {
 # by rate, by the ratio of all-b.log's time to the run's for the same part of the bench: phase A by
 # its group of that dt and the fast lids' by theirs; phase B of the 188-member batch by its time,
 # the small engines' by the fast lids' mean. Single machines, so cross-machine ratios.
-#  4b1ed66 all-b.log: phase A groups 1.256e-5: 6.1 s, 1.776e-5: 25.2, 2.512e-5: 3.9, 1.123e-5: 6.5;
-#                     fast lids A 3 m/s 4.9, 6 m/s 5.0; phase B 188 members 32.2, fast lids 3.2, 3.5
-_ALL_B = ({1.256e-05: 6.1, 1.776e-05: 25.2, 2.512e-05: 3.9, 1.123e-05: 6.5}, {3.0: (4.9, 3.2), 6.0: (5.0, 3.5)}, 32.2)
+# Each entry: (phase A time per dt group, {fast lid: (phase A, phase B time)}, big phase B time), s.
+_ALL_B = ({1.256e-05: 6.1, 1.776e-05: 25.2, 2.512e-05: 3.9, 1.123e-05: 6.5},  # 4b1ed66's all-b.log
+          {3.0: (4.9, 3.2), 6.0: (5.0, 3.5)}, 32.2)
 _SCALED = {
     # f09c742 (the code of ea8b30a), 2026-12-25 (session 21): bench/results/h100-b57ed1e,
     # campaign_fig3a_all-a-1.log
@@ -90,18 +90,18 @@ _SCALED = {
 }
 
 
-def _scaled(times):
-    a_t, lid_t, b_big = times
-    b_small = 0.5 * sum(_ALL_B[1][v][1] / lid_t[v][1] for v in lid_t)  # the small engines' phase B
+def _scaled(times, base_rates, base_curve):
+    """base_rates and base_curve (h100-4b1ed66's) scaled by _ALL_B's times over `times`."""
+    (a_0, lid_0, big_0), (a_t, lid_t, big_t) = _ALL_B, times
+    big = big_0 / big_t
+    small = 0.5 * sum(lid_0[v][1] / lid_t[v][1] for v in lid_t)  # the small engines' phase B
     rates = {}
-    for k, (a, b) in RATE_SETS['h100-4b1ed66'].items():
-        lid, dt = k
+    for (lid, dt), (a, b) in base_rates.items():
         if lid in lid_t:
-            rates[k] = (a * _ALL_B[1][lid][0] / lid_t[lid][0], b * _ALL_B[1][lid][1] / lid_t[lid][1])
+            rates[lid, dt] = (a * lid_0[lid][0] / lid_t[lid][0], b * lid_0[lid][1] / lid_t[lid][1])
         else:
-            rates[k] = (a * _ALL_B[0][dt] / a_t[dt], b * (_ALL_B[2] / b_big if dt == 1.776e-05 else b_small))
-    curve = [(n, r * (_ALL_B[2] / b_big if n > 1e6 else b_small)) for n, r in RATE_CURVES_4B1ED66]
-    return rates, curve
+            rates[lid, dt] = (a * a_0[dt] / a_t[dt], b * (big if dt == 1.776e-05 else small))
+    return rates, [(n, r * (big if n > 1e6 else small)) for n, r in base_curve]
 
 
 RATES = RATE_SETS['h100-4b1ed66']
@@ -112,17 +112,16 @@ RATE_CURVES = {
     'h100-ecc11d6': [(1.1e5, 4.36e8), (2.2e5, 5.93e8), (1.97e6, 1.11e9)],
     'h100-4b1ed66': [(1.1e5, 4.41e8), (2.2e5, 6.0e8), (1.97e6, 1.10e9)],
 }
-RATE_CURVES_4B1ED66 = RATE_CURVES['h100-4b1ed66']
 for _name, _times in _SCALED.items():
-    RATE_SETS[_name], RATE_CURVES[_name] = _scaled(_times)
+    RATE_SETS[_name], RATE_CURVES[_name] = _scaled(_times, RATE_SETS['h100-4b1ed66'], RATE_CURVES['h100-4b1ed66'])
 RATE_CURVE = RATE_CURVES['h100-4b1ed66']
 # A batch whose running members have more than one time step runs slower per sphere than the
 # curve: its members of the largest dt set the rebuild pace of all (rho = 5000 rebuilt every 20
 # steps, rho = 2500 alone every 26). The factor is fitted to the one such batch measured, the
 # 188-member batch of bench/results/h100-4b1ed66/all-b.log (phase B 32.2 s), by this model.
-MIXED_DT_FACTOR = {'h200-697ef5e': 1.0, 'h100-ecc11d6': 1.0, 'h100-4b1ed66': 0.886,
-                   'h100-f09c742-scaled': 0.886,  # the big batch's curve point scaled by its own ratio
-                   'h100-f68b37e-scaled': 0.886}
+MIXED_DT_FACTOR = {'h200-697ef5e': 1.0, 'h100-ecc11d6': 1.0, 'h100-4b1ed66': 0.886}
+for _name in _SCALED:  # the big batch's curve point is scaled by its own ratio: the factor stays
+    MIXED_DT_FACTOR[_name] = MIXED_DT_FACTOR['h100-4b1ed66']
 MIXED = MIXED_DT_FACTOR['h100-4b1ed66']
 STOP = {0.5: 30, 0.75: 30, 1: 30, 1.25: 30, 1.5: 30, 2: 30, 2.5: 30, 3: 30, 4: 30, 5: 22.5, 6: 12.6, 8: 5}
 REPACK_BELOW = 0.9

@@ -25,22 +25,8 @@ logs=$out/logs
 mkdir -p "$logs"
 echo "binary: $("$exe" --version 2>&1 | head -1); file: $file"
 
+. "$root/bench/mps.sh"
 mps_dir=/tmp/segforce-mps
-mps_start() {
-  command -v nvidia-cuda-mps-control >/dev/null || { echo "MPS: no nvidia-cuda-mps-control"; return 1; }
-  export CUDA_MPS_PIPE_DIRECTORY=$mps_dir/pipe CUDA_MPS_LOG_DIRECTORY=$mps_dir/log
-  rm -rf "$CUDA_MPS_LOG_DIRECTORY"  # each run's control.log its own
-  mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
-  nvidia-cuda-mps-control -d || { echo "MPS: the daemon did not start"; unset CUDA_MPS_PIPE_DIRECTORY CUDA_MPS_LOG_DIRECTORY; return 1; }
-  # the daemon may make its control socket after -d returns; segforce looks for it at start
-  for _ in $(seq 50); do [ -S "$CUDA_MPS_PIPE_DIRECTORY/control" ] && break; sleep 0.1; done
-}
-mps_stop() {
-  echo quit | nvidia-cuda-mps-control || true
-  cp "$CUDA_MPS_LOG_DIRECTORY/control.log" "$logs/mps-control-$1.log" 2>/dev/null || true
-  unset CUDA_MPS_PIPE_DIRECTORY CUDA_MPS_LOG_DIRECTORY
-  sleep 1
-}
 
 last=0  # the previous run's wall time: the next is skipped unless about that much time is left
 run() {
@@ -63,9 +49,11 @@ run() {
 run_mps() {
   local label=$1
   shift
-  if mps_start; then
+  rm -rf "$mps_dir/log"  # each run's control.log its own
+  if mps_start "$mps_dir/pipe" "$mps_dir/log"; then
     run "$label" --gpus 1 --workers-per-gpu 2 "$@"
-    mps_stop "$label"
+    mps_stop
+    cp "$mps_dir/log/control.log" "$logs/mps-control-$label.log" 2>/dev/null || true
   fi
 }
 

@@ -252,18 +252,12 @@ case "$cmd" in
         done
       }
       shards plain-
-      if [ "${SEGFORCE_MPS:-0}" = 1 ] && command -v nvidia-cuda-mps-control >/dev/null; then
-        export CUDA_MPS_PIPE_DIRECTORY=$out/mps-pipe CUDA_MPS_LOG_DIRECTORY=$out/mps-log
-        mkdir -p "$CUDA_MPS_PIPE_DIRECTORY" "$CUDA_MPS_LOG_DIRECTORY"
-        if nvidia-cuda-mps-control -d; then
+      if [ "${SEGFORCE_MPS:-0}" = 1 ]; then
+        . bench/mps.sh
+        if mps_start "$out/mps-pipe" "$out/mps-log"; then
           shards mps-
-          echo quit | nvidia-cuda-mps-control || true
-        else
-          echo "MPS: the daemon did not start"
+          mps_stop
         fi
-        unset CUDA_MPS_PIPE_DIRECTORY CUDA_MPS_LOG_DIRECTORY
-      elif [ "${SEGFORCE_MPS:-0}" = 1 ]; then
-        echo "MPS: no nvidia-cuda-mps-control on this machine"
       fi
       if [ "${SEGFORCE_CAMPAIGN_SINGLE:-1}" = 1 ]; then
         capped 150 "$exe" campaign bench/campaign_fig3a_single.toml --batch 1 --shard 1/55 -q \

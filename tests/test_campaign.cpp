@@ -954,9 +954,10 @@ TEST(CampaignWorkers, StopIsForwardedAndTheSameCommandResumes) {
 }
 
 // Two workers sharing one device (--workers-per-gpu, for a GPU under MPS; on the CPU backend they
-// share the cores): the resume command keeps the option, and resumes.
+// share the cores): the resume command keeps the option, and -q (last, where the parent puts it),
+// and resumes.
 TEST(CampaignWorkers, TwoWorkersOnOneDeviceStopAndResume) {
-  stop_forward_and_resume("stop-per-gpu", {"--gpus", "1", "--workers-per-gpu", "2"});
+  stop_forward_and_resume("stop-per-gpu", {"--gpus", "1", "--workers-per-gpu", "2", "-q"});
 }
 
 // Bad --gpus values and combinations: refused before anything runs, naming the option and what

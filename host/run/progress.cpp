@@ -13,8 +13,8 @@ double steady_seconds() {
 }  // namespace
 
 Progress::Progress(double t_end, long particles, bool enabled, Clock clock, double log_interval_s)
-    : t_end_(t_end), particles_(particles), enabled_(enabled), terminal_(isatty(STDERR_FILENO) != 0),
-      log_interval_(log_interval_s), clock_(clock ? std::move(clock) : Clock(steady_seconds)), start_(clock_()), stretch_start_(start_), last_(start_) {}
+    : t_end_(t_end), particles_(particles), terminal_(isatty(STDERR_FILENO) != 0),
+      interval_(terminal_ ? 0.5 : log_interval_s), enabled_(enabled && interval_ > 0), clock_(clock ? std::move(clock) : Clock(steady_seconds)), start_(clock_()), stretch_start_(start_), last_(start_) {}
 
 double Progress::elapsed_s() const { return clock_() - start_; }
 
@@ -37,9 +37,9 @@ ProgressReading Progress::reading(double t_sim, long steps_done) const {
 }
 
 void Progress::update(double t_sim, long steps_done) {
-  if (!enabled_ || (!terminal_ && !(log_interval_ > 0))) return;
+  if (!enabled_) return;
   const double now = clock_();
-  if (now - last_ < (terminal_ ? 0.5 : log_interval_)) return;
+  if (now - last_ < interval_) return;
   last_ = now;
   const ProgressReading r = reading(t_sim, steps_done);
   if (terminal_) {

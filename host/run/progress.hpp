@@ -38,8 +38,9 @@ class Progress {
  private:
   double t_end_, offset_ = 0;
   long particles_;
-  bool enabled_, terminal_;
-  double log_interval_;
+  bool terminal_;
+  double interval_;  // s between lines: 0.5 on a terminal, else log_interval_s
+  bool enabled_;     // asked for, and an interval above 0
   Clock clock_;
   long steps0_ = 0;
   double start_, stretch_start_, last_;
