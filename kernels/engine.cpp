@@ -432,7 +432,8 @@ std::string Engine::check(const std::vector<Diagnostics>& d) const {
       std::ostringstream m;
       m << "overlap of " << 100 * d[s].max_overlap_ratio << " % of a radius at step " << step_ << " in system " << s
         << " exceeds the stop limit of " << 100 * config_.overlap_stop
-        << " %: reduce dt or the loading, or check for particles created overlapping";
+        << " % (numerics.overlap_stop): reduce dt or the loading, check for particles created overlapping, "
+           "or, if the load makes such overlaps (soft spheres under a high pressure), raise numerics.overlap_stop";
       throw std::runtime_error(m.str());
     }
     if (d[s].max_overlap_ratio > config_.overlap_warn)

@@ -20,7 +20,10 @@ struct EngineConfig {
   double skin = 0;           // m; 0 picks 0.2 x the median radius of system 0
   bool synchronised = true;  // Vyas et al. 2025 velocity split (see hertz_mindlin.hpp)
   double large_ratio = 1.6;  // a particle is "large" above large_ratio x its system's median radius
-  double overlap_warn = 0.01, overlap_stop = 0.05;  // max overlap / radius thresholds
+  // Thresholds on a system's largest overlap over the smaller radius of its pair: warn above
+  // overlap_warn; check() throws above overlap_stop (a case's numerics.overlap_stop; see
+  // docs/physics.md, "The overlap stop")
+  double overlap_warn = 0.01, overlap_stop = 0.15;
   // Contact-force scheme (contact_forces.hpp): automatic is default_force_scheme() (scatter on
   // CPUs, gather on GPUs). Every scheme gives the same trajectory.
   ForceScheme force_scheme = ForceScheme::automatic;

@@ -67,6 +67,10 @@ if(SEGFORCE_PYTHON3 AND _segforce_h5py EQUAL 0)
     COMMAND ${SEGFORCE_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/combine_replicas_test.py
             ${PROJECT_SOURCE_DIR}/scripts/combine_replicas.py ${CMAKE_CURRENT_BINARY_DIR}/combine_replicas)
   set_tests_properties(Scripts.CombineReplicasInverseVarianceMean PROPERTIES TIMEOUT 60)
+  add_test(NAME Scripts.IntruderHalvesForceChange
+    COMMAND ${SEGFORCE_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/intruder_halves_test.py
+            ${PROJECT_SOURCE_DIR}/scripts/intruder_halves.py ${CMAKE_CURRENT_BINARY_DIR}/intruder_halves)
+  set_tests_properties(Scripts.IntruderHalvesForceChange PROPERTIES TIMEOUT 60)
 else()
   message(STATUS "segforce: no python3 with h5py and numpy (/usr/bin, then PATH): the HDF5 / XDMF file checks are left out")
 endif()

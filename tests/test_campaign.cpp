@@ -234,6 +234,16 @@ TEST(CampaignFile, ExpandsBlocksRangesAndSharedMembers) {
   const std::string steep = expect_case_error(text + "[numerics]\nskin_speed_exponent = 2.5\n");
   EXPECT_NE(steep.find("numerics.skin_speed_exponent"), std::string::npos) << steep;
   EXPECT_NE(steep.find("[0, 2]"), std::string::npos) << steep;
+  // numerics.overlap_stop decides only whether a run stops (a run that went on under one limit is
+  // the same bits under a larger one): not part of the keys; out of (0, 0.5] names field and range.
+  const Campaign c5 = segforce::read_campaign_text(text + "[numerics]\noverlap_stop = 0.3\n", "stop3.toml");
+  ASSERT_EQ(c5.members.size(), c.members.size());
+  for (std::size_t k = 0; k < c.members.size(); ++k) EXPECT_EQ(c5.members[k].key, c.members[k].key);
+  for (const char* v : {"0", "0.6", "-0.1"}) {
+    const std::string stop = expect_case_error(text + "[numerics]\noverlap_stop = " + v + "\n");
+    EXPECT_NE(stop.find("numerics.overlap_stop"), std::string::npos) << stop;
+    EXPECT_NE(stop.find("(0, 0.5]"), std::string::npos) << stop;
+  }
 }
 
 TEST(CampaignFile, IncludeTakesTheBlocksOfOtherFiles) {

@@ -59,6 +59,20 @@ TEST(CaseFile, TimeStepAboveStableLimit) {
   EXPECT_NE(e.find("(0, 0.3]"), std::string::npos) << e;
 }
 
+// numerics.overlap_stop (a fraction of the smaller radius, docs/physics.md "The overlap stop"):
+// 0.15 by default, (0, 0.5] allowed (the shear case and its engine: ShearCase.OverlapStopReachesTheEngine).
+TEST(CaseFile, OverlapStopDefaultRangeAndUse) {
+  segforce::CaseReader r = segforce::CaseReader::from_string("", "case.toml");
+  EXPECT_DOUBLE_EQ(segforce::read_settle_case(r).overlap_stop, 0.15);
+  segforce::CaseReader r2 = segforce::CaseReader::from_string("[numerics]\noverlap_stop = 0.25\n", "case.toml");
+  EXPECT_DOUBLE_EQ(segforce::read_settle_case(r2).overlap_stop, 0.25);
+  for (const char* v : {"0", "0.51", "-1"}) {
+    const std::string e = error_of(std::string("[numerics]\noverlap_stop = ") + v + "\n");
+    EXPECT_NE(e.find("numerics.overlap_stop"), std::string::npos) << e;
+    EXPECT_NE(e.find("(0, 0.5]"), std::string::npos) << e;
+  }
+}
+
 TEST(CaseFile, SyntaxErrorNamesFile) {
   const std::string e = error_of("[bed\nd = 1\n");
   EXPECT_NE(e.find("case.toml: not a valid TOML file"), std::string::npos) << e;

@@ -12,6 +12,7 @@
 // R = 1.5 in 5 x 5 x 8 d over 0.35 s, about the same).
 #include "host/case/reader.hpp"
 #include "host/io/checkpoint.hpp"
+#include "host/io/series.hpp"
 #include "host/io/summary.hpp"
 #include "host/run/intruder.hpp"
 #include "host/run/settle.hpp"
@@ -22,6 +23,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -326,7 +328,45 @@ TEST(CheckpointRestart, RefusesTheCheckpointOfAnotherCase) {
   continue_with("[numerics]\nskin_follows_dt = false\n", "ckpt_shear_follow.toml", 0.003);
   // And numerics.skin_speed_exponent (a run with checkpoints keeps the case's skin): accepted.
   continue_with("[numerics]\nskin_speed_exponent = 0\n", "ckpt_shear_speed.toml", 0.004);
+  // And numerics.overlap_stop (a run stopped at the limit goes on from its last checkpoint with a
+  // larger one): accepted.
+  continue_with("[numerics]\noverlap_stop = 0.3\n", "ckpt_shear_stop.toml", 0.005);
   remove_run(out);
+}
+
+// A series that a later version added (SeriesSet's added_later) is read from a checkpoint without
+// it as NaN for the samples so far, so that the older run goes on; any other missing series still
+// refuses the checkpoint, naming the field (StateReader).
+TEST(Checkpoint, ASeriesAddedLaterReadsAsNaNFromAnOlderCheckpoint) {
+  const auto make = [] { return SeriesSet({{"/t", "s"}, {"/a", ""}, {"/new", ""}}, {"/new"}); };
+  SeriesSet before = make();
+  for (double t : {0.1, 0.2, 0.3}) {
+    before.append("/t", t);
+    before.append("/a", 10 * t);
+    before.append("/new", 100 * t);
+  }
+  DriverState saved;
+  StateWriter write(saved);
+  before.fields(write);
+  ASSERT_EQ(saved.reals.count("series/new"), 1u);
+  saved.reals.erase("series/new");  // as an older version wrote it
+  SeriesSet after = make();
+  StateReader read(saved);
+  after.fields(read);
+  EXPECT_EQ(after.values("/a"), before.values("/a"));
+  ASSERT_EQ(after.values("/new").size(), 3u);
+  for (double v : after.values("/new")) EXPECT_TRUE(std::isnan(v));
+  after.append("/new", 4);  // the continued run records it from here on
+  EXPECT_EQ(after.values("/new").back(), 4);
+
+  saved.reals.erase("series/a");  // not added later: refused, naming the field
+  SeriesSet again = make();
+  try {
+    again.fields(read);
+    FAIL() << "a checkpoint without series/a was accepted";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("series/a"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

@@ -60,7 +60,7 @@ TEST(EngineInput, IntruderWouldTouchItsPeriodicImage) {
 
 TEST(EngineInput, UnstableTimeStepStopsWithOverlapMessage) {
   // Two spheres at 1 m/s with dt = 20 us, a third of their contact time (~60 us): the overlap
-  // overshoots far beyond 5 % of a radius, and the check must say so instead of going on.
+  // overshoots far beyond the 15 % stop limit (numerics.overlap_stop's default), and the check must say so instead of going on.
   SystemSpec s = open_box(0.05, -0.05, 0.1);
   const double r = 0.0025;
   s.particles.push_back(sphere(Vec3(-r - 1e-5, 0, 0), Vec3(2, 0, 0), r, 2500));
@@ -78,6 +78,37 @@ TEST(EngineInput, UnstableTimeStepStopsWithOverlapMessage) {
     msg = ex.what();
   }
   EXPECT_TRUE(msg.find("overlap") != std::string::npos || msg.find("non-finite") != std::string::npos) << msg;
+}
+
+// The stop limit is EngineConfig::overlap_stop (a case's numerics.overlap_stop): two spheres
+// created 8 % of a radius into each other pass its default (15 %) and stop at a limit of 5 %, with
+// a message that names the field. Reference: the overlap as placed, 2 r - |x_i - x_j| = 0.08 r,
+// less what one step of 1 ns moves them apart.
+TEST(EngineInput, OverlapStopIsTheConfiguredLimit) {
+  const double r = 0.0025;
+  SystemSpec s = open_box(0.05, -0.05, 0.1);
+  s.particles.push_back(sphere(Vec3(-r + 0.04 * r, 0, 0), Vec3(), r, 2500));
+  s.particles.push_back(sphere(Vec3(r - 0.04 * r, 0, 0), Vec3(), r, 2500));
+  const auto message = [&](double stop) {
+    EngineConfig cfg;
+    cfg.dt = 1e-9;
+    if (stop > 0) cfg.overlap_stop = stop;
+    Engine e(cfg, MaterialTable({Material{}}), {s});
+    e.step();
+    const auto d = e.diagnostics();
+    EXPECT_NEAR(d[0].max_overlap_ratio, 0.08, 1e-4);
+    try {
+      const std::string warn = e.check(d);
+      EXPECT_NE(warn.find("max overlap"), std::string::npos) << warn;  // above overlap_warn (1 %)
+    } catch (const std::exception& ex) {
+      return std::string(ex.what());
+    }
+    return std::string();
+  };
+  EXPECT_DOUBLE_EQ(EngineConfig().overlap_stop, 0.15);
+  EXPECT_EQ(message(0), "");
+  const std::string m = message(0.05);
+  EXPECT_NE(m.find("exceeds the stop limit of 5 % (numerics.overlap_stop)"), std::string::npos) << m;
 }
 
 TEST(EngineInput, LostParticleIsReported) {

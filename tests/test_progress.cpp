@@ -17,6 +17,7 @@
 #include <cstdlib>
 #include <string>
 #include <utility>
+#include <vector>
 
 namespace {
 
@@ -258,6 +259,47 @@ TEST(Progress, ALogGetsNothingWhenQuietOrWithoutAnInterval) {
     p.finish();
     EXPECT_EQ(log.text(), "") << "enabled " << enabled << ", interval " << interval;
   }
+}
+
+// Reference: warn()'s documented behaviour: on a terminal it ends a line being rewritten in place
+// (a newline after it) before its own line; in a log it is one line, with no blank line before.
+TEST(Progress, AWarningEndsTheLineOnATerminalAndIsOneLineInALog) {
+  {
+    TerminalStderr term;
+    if (term.ok()) {
+      double now = 0.0;
+      Progress p(1.0, 1000, true, [&] { return now; });
+      now = 1.0;
+      p.update(0.5, 100);
+      p.warn("something");
+      p.finish();  // nothing left to end
+      const std::string out = term.text();
+      EXPECT_NE(out.find("ETA      1 s   \r\nwarning: something\r\n"), std::string::npos) << out;
+      EXPECT_EQ(count(out, "\n"), 2u) << out;
+    }
+  }
+  FileStderr log;
+  ASSERT_TRUE(log.ok());
+  Progress p(1.0, 1000, false);
+  p.warn("something");
+  p.finish();
+  EXPECT_EQ(log.text(), "warning: something\n");
+}
+
+// Reference: overlap_warning's rule (host/run/progress.hpp): warn above warn_above, then only
+// above 1.25 times the last overlap warned of. A series hovering at 2-3 % warns at 2 % and 2.6 %
+// (above 2.5 %), not at 2.4 % or 3.2 % (below 3.25 %); 4 % warns again.
+TEST(Progress, OverlapWarningsOnlyForNewRecordsBeyondAQuarter) {
+  double warned = 0;
+  std::vector<double> at;
+  for (double o : {0.005, 0.02, 0.024, 0.019, 0.026, 0.032, 0.03, 0.04})
+    if (!overlap_warning(o, 0.01, 0.15, warned).empty()) at.push_back(o);
+  EXPECT_EQ(at, (std::vector<double>{0.02, 0.026, 0.04}));
+  EXPECT_DOUBLE_EQ(warned, 0.04);
+  double w = 0;
+  const std::string m = overlap_warning(0.0372, 0.01, 0.15, w);
+  EXPECT_EQ(m, "max overlap 3.72 % of a radius, the largest so far (warned above 1 %, again above 4.65 %; the run "
+               "stops above 15 %, numerics.overlap_stop)");
 }
 
 }  // namespace

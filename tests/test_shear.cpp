@@ -22,9 +22,10 @@
 //
 // Workaround for shear.cpp (see the report of this test's author): the lid is created
 // overlapping the top of the loose pour (z_wall = top of the pour + 0.6 d, radii up to 0.55 d),
-// so the first diagnostics check (which stops above 5 % overlap) must not come before the
-// overlaps have relaxed: sample_interval = 10 ms (1 ms stops every run at step 56; 5 ms stops
-// some seeds, depending on the loading).
+// so the first diagnostics check (which stopped above 5 % overlap, the limit until 2026-12-25;
+// now numerics.overlap_stop, 15 %) must not come before the overlaps have relaxed:
+// sample_interval = 10 ms (1 ms stopped every run at step 56; 5 ms stopped some seeds, depending
+// on the loading).
 #include "host/case/reader.hpp"
 #include "host/run/shear.hpp"
 
@@ -108,6 +109,14 @@ ShearRun shear_run(double p0, double gammadot, bool stabilise, double tau_s = 0.
     const auto t = read_dataset(f, "/timeseries/time");
     const auto y = read_dataset(f, "/timeseries/wall_force_ratio");
     const auto sh = read_dataset(f, "/timeseries/shearing");
+    // The largest overlap at each sample (over the smaller radius): a loaded bed's contacts
+    // overlap, and a run that finished stayed below its stop limit (numerics.overlap_stop).
+    const auto ov = read_dataset(f, "/timeseries/max_overlap_ratio");
+    EXPECT_EQ(ov.size(), t.size());
+    for (std::size_t k = 0; k < ov.size() && k < sh.size(); ++k) {
+      EXPECT_LT(ov[k], run.c.overlap_stop) << "sample " << k;
+      if (sh[k] > 0.5) EXPECT_GT(ov[k], 0) << "sample " << k;
+    }
     const double t_avg = run.c.settle_time + 0.5 * run.c.shear_time;  // as in run_shear
     for (std::size_t k = 0; k < t.size() && k < y.size() && k < sh.size(); ++k)
       if (sh[k] > 0.5 && t[k] >= t_avg) run.ratio.push_back(y[k]);
@@ -490,6 +499,18 @@ TEST(ShearCase, ForceSchemeIsOneOfTheEngineSchemes) {
   CaseReader sliced = CaseReader::from_string(kSmallBox + "[numerics]\nforce_scheme = \"sliced\"\n", "sliced.toml");
   EXPECT_EQ(segforce::read_shear_case(sliced).force_scheme, segforce::ForceScheme::sliced);
   EXPECT_THROW(segforce::force_scheme_of("pair"), std::invalid_argument);
+}
+
+// numerics.overlap_stop reaches the engine (engine_config), whose check stops above it
+// (EngineInput.OverlapStopIsTheConfiguredLimit); out of (0, 0.5] names the field and range.
+TEST(ShearCase, OverlapStopReachesTheEngine) {
+  CaseReader def = CaseReader::from_string(kSmallBox, "def.toml");
+  EXPECT_DOUBLE_EQ(segforce::engine_config(segforce::read_shear_case(def)).overlap_stop, 0.15);
+  CaseReader set = CaseReader::from_string(kSmallBox + "[numerics]\noverlap_stop = 0.08\n", "set.toml");
+  EXPECT_DOUBLE_EQ(segforce::engine_config(segforce::read_shear_case(set)).overlap_stop, 0.08);
+  const std::string e = shear_error_of(kSmallBox + "[numerics]\noverlap_stop = 0.6\n", "stop");
+  EXPECT_NE(e.find("numerics.overlap_stop"), std::string::npos) << e;
+  EXPECT_NE(e.find("(0, 0.5]"), std::string::npos) << e;
 }
 
 }  // namespace

@@ -3,7 +3,7 @@
 // Loading. The pour falls about 0.9 H before it packs; freely, in the paper's 30 d tall cell at
 // g = 15 m/s^2, it lands at about 2 m/s and the impacts overlapped spheres by 5.0-5.7 % of a
 // radius on the GPU (6.0 % at step 7345 in the 6 d x 6 d x 30 d cell of this test, before
-// run.pour_speed), over the engine's 5 % stop. The loading drag caps the fall at run.pour_speed.
+// run.pour_speed), over the engine's 5 % stop of the time (now numerics.overlap_stop, 15 %). The loading drag caps the fall at run.pour_speed.
 //
 // Shear start. u_w and the stabilising rate grow linearly over shear.ramp_time from the end of
 // the loading; a ramp_time outside [0, shear_time / 2] is refused, naming the field.
@@ -60,7 +60,7 @@ TEST(ShearLoading, TallCellAtG15StaysBelowStopLimit) {
   std::printf("max overlap during the loading at g = 15: %.2f %% of a radius (t = %.3f s); lid at %.1f d, "
               "kinetic energy %.3g J\n",
               100 * worst, t_worst, z_bed_top / c.bed.d, d.kinetic_translational);
-  EXPECT_LT(worst, 0.05) << "the engine's stop limit";
+  EXPECT_LT(worst, 0.05) << "the engine's stop limit until 2026-12-25 (now numerics.overlap_stop, 15 %)";
   EXPECT_LT(worst, 0.035) << "the margin the drag should give (Hertz estimate at 0.5 m/s: 2.6 %)";
 }
 

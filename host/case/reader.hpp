@@ -25,10 +25,14 @@ struct CaseError : std::runtime_error {
 // steps or lid speeds, whose skins a run with checkpoints never changes (measure_intruders,
 // shear_beds), and are left out of the keys so that members finished before they existed still
 // count. (numerics.sheared_frame and force_scheme change no result either, but stay in the keys
-// that finished campaigns already carry.)
-inline constexpr std::array<const char*, 5> kRunSettingFields = {"run.output", "run.name", "run.progress",
+// that finished campaigns already carry.) numerics.overlap_stop decides only whether a run stops:
+// a run that went on under one limit is the same bits under any larger one, so a member that
+// finished before the field existed still counts, a failed one is run again, and a run stopped at
+// the limit can be continued from its last checkpoint with a larger one.
+inline constexpr std::array<const char*, 6> kRunSettingFields = {"run.output", "run.name", "run.progress",
                                                                  "numerics.skin_follows_dt",
-                                                                 "numerics.skin_speed_exponent"};
+                                                                 "numerics.skin_speed_exponent",
+                                                                 "numerics.overlap_stop"};
 inline bool is_run_setting(const std::string& field) {
   for (const char* f : kRunSettingFields)
     if (field == f) return true;

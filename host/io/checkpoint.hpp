@@ -32,6 +32,7 @@ class StateWriter {
   void operator()(const std::string& name, const bool& v) { s_.integers[name] = {v ? 1 : 0}; }
   void operator()(const std::string& name, const std::vector<double>& v) { s_.reals[name] = v; }
   void operator()(const std::string& name, const std::string& v) { s_.texts[name] = v; }
+  bool has(const std::string&) const { return true; }  // a writer writes every field
 
  private:
   DriverState& s_;
@@ -47,6 +48,9 @@ class StateReader {
   void operator()(const std::string& name, bool& v) const { v = one(s_.integers, name) != 0; }
   void operator()(const std::string& name, std::vector<double>& v) const { v = all(s_.reals, name); }
   void operator()(const std::string& name, std::string& v) const;
+  bool has(const std::string& name) const {
+    return s_.reals.count(name) || s_.integers.count(name) || s_.texts.count(name);
+  }
 
  private:
   template <class T>

@@ -3,6 +3,8 @@
 // file when the run finishes: one 1-D dataset per series, with its unit.
 #include "host/io/h5.hpp"
 
+#include <algorithm>
+#include <limits>
 #include <string>
 #include <utility>
 #include <vector>
@@ -11,9 +13,15 @@ namespace segforce {
 
 class SeriesSet {
  public:
-  // The series a driver records, as (dataset path, unit).
-  explicit SeriesSet(std::vector<std::pair<std::string, std::string>> paths_units) {
-    for (auto& [path, unit] : paths_units) series_.push_back({std::move(path), std::move(unit), {}});
+  // The series a driver records, as (dataset path, unit); the first is the samples' time. Those
+  // named in added_later came in a later version than some checkpoints: fields() reads such a
+  // checkpoint with NaN for that series' earlier samples instead of refusing it.
+  explicit SeriesSet(std::vector<std::pair<std::string, std::string>> paths_units,
+                     const std::vector<std::string>& added_later = {}) {
+    for (auto& [path, unit] : paths_units) {
+      const bool later = std::find(added_later.begin(), added_later.end(), path) != added_later.end();
+      series_.push_back({std::move(path), std::move(unit), {}, later});
+    }
   }
   // Appends one value to the series with that path (std::out_of_range for a path not declared).
   void append(const std::string& path, double value) {
@@ -32,13 +40,20 @@ class SeriesSet {
   }
   template <class A>
   void fields(A& a) {
-    for (auto& s : series_) a("series" + s.path, s.values);
+    for (auto& s : series_) {
+      if (s.added_later && !a.has("series" + s.path)) {
+        s.values.assign(series_.front().values.size(), std::numeric_limits<double>::quiet_NaN());
+        continue;
+      }
+      a("series" + s.path, s.values);
+    }
   }
 
  private:
   struct Series {
     std::string path, unit;
     std::vector<double> values;
+    bool added_later = false;
   };
   std::vector<Series> series_;
 };

@@ -332,7 +332,7 @@ void pace_skins(std::vector<SystemSpec>& specs, const EngineConfig& config, cons
 bool can_share_measurement(const ShearCase& a, const ShearCase& b) {
   return a.skin_d * a.bed.d == b.skin_d * b.bed.d && a.force_scheme == b.force_scheme &&
          a.sheared_frame == b.sheared_frame && a.skin_follows_dt == b.skin_follows_dt &&
-         a.skin_speed_exponent == b.skin_speed_exponent &&
+         a.skin_speed_exponent == b.skin_speed_exponent && a.overlap_stop == b.overlap_stop &&
          same_material(a.material, b.material);
 }
 
@@ -484,7 +484,7 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
     if (!can_share_measurement(s0, cases[k]->shear))
       throw std::invalid_argument(
           "measure_intruders: cases with different skin, force scheme, frame, skin rule (skin_follows_dt, "
-          "skin_speed_exponent) or bed material");
+          "skin_speed_exponent), overlap stop or bed material");
     // The run's clock (PhaseHooks) counts phase A's steps and phase B's of one time step.
     if (has_hooks && !can_share_engine(s0, cases[k]->shear))
       throw std::invalid_argument(

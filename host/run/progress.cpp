@@ -53,6 +53,33 @@ void Progress::update(double t_sim, long steps_done) {
   std::fflush(stderr);
 }
 
+void Progress::warn(const std::string& text) {
+  if (printed_) std::fprintf(stderr, "\n");
+  printed_ = false;
+  std::fprintf(stderr, "warning: %s\n", text.c_str());
+  std::fflush(stderr);
+}
+
+std::string overlap_warning(double overlap, double warn_above, double stop, double& warned) {
+  constexpr double kFactor = 1.25;
+  if (!(overlap > warn_above) || !(overlap > kFactor * warned)) return {};
+  warned = overlap;
+  char buf[256];
+  std::snprintf(buf, sizeof buf,
+                "max overlap %.2f %% of a radius, the largest so far (warned above %g %%, again above %.2f %%; "
+                "the run stops above %g %%, numerics.overlap_stop)",
+                100 * overlap, 100 * warn_above, 100 * kFactor * overlap, 100 * stop);
+  return buf;
+}
+
+void warn_overlap(Progress& progress, double overlap, double warn_above, double stop, double& warned,
+                  std::string& last) {
+  const std::string text = overlap_warning(overlap, warn_above, stop, warned);
+  if (text.empty()) return;
+  progress.warn(text);
+  last = text;
+}
+
 void Progress::finish() {
   if (printed_) std::fprintf(stderr, "\n");
   printed_ = false;

@@ -4,6 +4,7 @@
 // CI), a line of its own every log_interval_s of wall time (default 60 s; 0: none), so that a
 // long run's log shows how far it is and when it will end.
 #include <functional>
+#include <string>
 
 namespace segforce {
 
@@ -32,6 +33,9 @@ class Progress {
   void begin_engine(long particles, long steps_now);
   // The line's numbers for an update (t_sim, steps_done) now; update() prints these.
   ProgressReading reading(double t_sim, long steps_done) const;
+  // Prints "warning: TEXT" on a line of its own (ending the in-place line first on a terminal),
+  // whether or not the progress line is on.
+  void warn(const std::string& text);
   void finish();
   double elapsed_s() const;
 
@@ -46,5 +50,14 @@ class Progress {
   double start_, stretch_start_, last_;
   bool printed_ = false;
 };
+
+// The warning for a system's largest overlap (over the smaller radius of its pair): a message
+// when `overlap` is above warn_above and above 1.25 times the largest one warned of so far
+// (`warned`, then set to it), else empty; so a loaded bed whose overlaps hover above warn_above
+// warns a few times, not at every sample. stop: the limit at which the run stops.
+std::string overlap_warning(double overlap, double warn_above, double stop, double& warned);
+// overlap_warning's message, if any, printed through progress.warn and kept in `last`.
+void warn_overlap(Progress& progress, double overlap, double warn_above, double stop, double& warned,
+                  std::string& last);
 
 }  // namespace segforce

@@ -51,6 +51,7 @@ SettleCase read_settle_case(CaseReader& r) {
   // the explicit scheme loses contacts between steps.
   c.dt_fraction = r.number("numerics", "dt_fraction", 0.2, "T_R", Range::open_closed(0, 0.3));
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
+  c.overlap_stop = r.number("numerics", "overlap_stop", 0.15, "radius", Range::open_closed(0, 0.5));
   c.files = read_output_options(r);
   r.reject_unknown({"run", "bed", "material", "gravity", "numerics", "output"});
   c.bed.length = c.length_d * c.bed.d;
@@ -71,7 +72,8 @@ struct SettleProgress {
   long step = 0;
   bool settled = false;
   double kinetic_per_particle_mgd = 0, contacts_per_particle = 0;  // at the last sample
-  std::string rng, last_warning;
+  std::string rng, last_warning;  // last_warning: the last warning printed
+  double warned_overlap = 0;      // the largest overlap warned of (overlap_warning)
   SeriesSet series{{{"/timeseries/time", "s"},
                     {"/timeseries/kinetic_energy", "J"},
                     {"/timeseries/elastic_energy", "J"},
@@ -87,6 +89,7 @@ struct SettleProgress {
     a("contacts_per_particle", contacts_per_particle);
     a("rng", rng);
     a("last_warning", last_warning);
+    if (a.has("warned_overlap")) a("warned_overlap", warned_overlap);  // not in checkpoints before 2026-12-25
     series.fields(a);
   }
 };
@@ -124,6 +127,7 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
   EngineConfig cfg;
   cfg.dt = c.dt;
   cfg.skin = c.skin_d * d;
+  cfg.overlap_stop = c.overlap_stop;
   Engine engine(cfg, MaterialTable({c.material}), {spec});
   if (restart) {
     StateReader read(restart->driver);
@@ -152,9 +156,9 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
     p.step = engine.step_count();
     if (p.step % steps_per_sample == 0 || p.step == max_steps) {
       const auto diag = engine.diagnostics();
-      const std::string warn = engine.check(diag);
-      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s\n", warn.c_str());
-      p.last_warning = warn;
+      engine.check(diag);  // throws on a failed check; its warnings are overlap_warning's
+      warn_overlap(progress, diag[0].max_overlap_ratio, engine.config().overlap_warn, engine.config().overlap_stop,
+                   p.warned_overlap, p.last_warning);
       const Diagnostics& g = diag[0];
       p.kinetic_per_particle_mgd = (g.kinetic_translational + g.kinetic_rotational) / c.particles / ke_scale;
       p.contacts_per_particle = 2 * g.contacts / static_cast<double>(engine.state().size());

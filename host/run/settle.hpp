@@ -23,6 +23,7 @@ struct SettleCase {
   double g = 9.81;
   double dt_fraction = 0.2;  // of the Rayleigh time of the smallest sphere
   double skin_d = 0.1;       // Verlet skin in bed diameters
+  double overlap_stop = 0.15;  // numerics.overlap_stop: of the smaller radius (EngineConfig::overlap_stop)
   bool progress = true;
   OutputOptions files;  // [output]: snapshots, checkpoints; restart and stop time from the CLI
   // derived

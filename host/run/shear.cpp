@@ -32,6 +32,7 @@ EngineConfig engine_config(const ShearCase& c) {
   cfg.skin = c.skin_d * c.bed.d;
   cfg.force_scheme = c.force_scheme;
   cfg.sheared_frame = c.sheared_frame;
+  cfg.overlap_stop = c.overlap_stop;
   return cfg;
 }
 
@@ -71,6 +72,7 @@ ShearCase read_shear_case(CaseReader& r) {
   c.wall_max_speed = r.number("shear", "wall_max_speed", 0.2, "m/s", Range::nonnegative());
   c.dt_fraction = r.number("numerics", "dt_fraction", 0.2, "T_R", Range::open_closed(0, 0.3));
   c.skin_d = r.number("numerics", "skin", 0.1, "d", Range::closed(0.01, 1));
+  c.overlap_stop = r.number("numerics", "overlap_stop", 0.15, "radius", Range::open_closed(0, 0.5));
   c.force_scheme =
       force_scheme_of(r.string("numerics", "force_scheme", "automatic", {"automatic", "gather", "pair-once", "sliced", "scatter"}));
   c.sheared_frame = r.boolean("numerics", "sheared_frame", true);
@@ -246,7 +248,8 @@ struct ShearProgress {
         sum_mass(nslab), sum_count(nslab) {}
   long step = 0;
   std::vector<double> controller;  // Controller::state
-  std::string rng, last_warning;
+  std::string rng, last_warning;  // last_warning: the last warning printed
+  double warned_overlap = 0;      // the largest overlap warned of (overlap_warning)
   // Accumulated (over profile samples) stresses, velocities and volumes per slab.
   std::vector<double> sum_sxx, sum_syy, sum_szz, sum_sxz, sum_phi, sum_mom, sum_mass, sum_count;
   long prof_samples = 0, force_steps = 0, stab_samples = 0;
@@ -258,7 +261,9 @@ struct ShearProgress {
                     {"/timeseries/wall_force_ratio", ""},
                     {"/timeseries/kinetic_energy", "J"},
                     {"/timeseries/contacts", ""},
-                    {"/timeseries/shearing", ""}}};
+                    {"/timeseries/shearing", ""},
+                    {"/timeseries/max_overlap_ratio", ""}},
+                   {"/timeseries/max_overlap_ratio"}};  // 2026-12-25: NaN in a continued older run
 
   template <class A>
   void fields(A& a) {
@@ -266,6 +271,7 @@ struct ShearProgress {
     a("controller", controller);
     a("rng", rng);
     a("last_warning", last_warning);
+    if (a.has("warned_overlap")) a("warned_overlap", warned_overlap);  // not in checkpoints before 2026-12-25
     a("sum_sxx", sum_sxx);
     a("sum_syy", sum_syy);
     a("sum_szz", sum_szz);
@@ -372,9 +378,9 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
     }
     if ((step + 1) % ts_every == 0) {
       const auto diag = engine.diagnostics();
-      const std::string warn = engine.check(diag);
-      if (!warn.empty() && warn != p.last_warning) std::fprintf(stderr, "\nwarning: %s\n", warn.c_str());
-      p.last_warning = warn;
+      engine.check(diag);  // throws on a failed check; its warnings are overlap_warning's
+      warn_overlap(progress, diag[0].max_overlap_ratio, engine.config().overlap_warn, engine.config().overlap_stop,
+                   p.warned_overlap, p.last_warning);
       const double ratio = servo->last_force() / (c.pressure * area);
       p.series.append("/timeseries/time", engine.time());
       p.series.append("/timeseries/wall_height", servo->height());
@@ -382,6 +388,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
       p.series.append("/timeseries/kinetic_energy", diag[0].kinetic_translational + diag[0].kinetic_rotational);
       p.series.append("/timeseries/contacts", diag[0].contacts);
       p.series.append("/timeseries/shearing", shearing ? 1.0 : 0.0);
+      p.series.append("/timeseries/max_overlap_ratio", diag[0].max_overlap_ratio);
       if (shearing) {
         p.ts_time.push_back(engine.time());
         p.ts_ratio.push_back(ratio);

@@ -36,6 +36,9 @@ struct ShearCase {
   double wall_max_speed = 0.2;       // m/s
   double dt_fraction = 0.2;
   double skin_d = 0.1;
+  // numerics.overlap_stop: a system stops (fails) when its largest overlap exceeds this fraction
+  // of the smaller radius of its pair (EngineConfig::overlap_stop)
+  double overlap_stop = 0.15;
   // numerics.force_scheme: "automatic" (scatter on CPUs, gather on GPUs), "gather", "pair-once", "sliced" or "scatter" (kernels/contact_forces.hpp:
   // the same trajectory, a different speed)
   ForceScheme force_scheme = ForceScheme::automatic;
