@@ -7,6 +7,7 @@ batch throughputs (bench/RESULTS.md, "The whole Fig. 3a campaign at production l
   segforce campaign bench/campaign_fig3a.toml --dry-run --batch 512 --batch-particles 40000000 \
       --batch-speed-ratio 1.5 > bench.txt   # always with 1.5: its 148-member batch scales the spheres
   python3 bench/estimate_fig3a.py prod.txt bench.txt [RATES] [--split-dt] [--lids-together]
+      [--anchor=A_SECONDS,B_RATE]
 
 RATES names a set of measured rates below (default: h100-4b1ed66, whose ratios the others
 rescale; h100-f68b37e-scaled is the newest). A prod.txt of lids together (one batch of 1.5-6 m/s)
@@ -29,6 +30,11 @@ running spheres fall below 0.9 of the engine's, as segforce does), each stretch 
 measured for a batch of about that many spheres (RATE_CURVE: log-log between the measured
 batches, flat beyond them; a fast lid's batch scaled by its measured rate over the curve's;
 MIXED_DT_FACTOR while the running members have more than one time step).
+--anchor=A_SECONDS,B_RATE (a plan of one batch, the lids together) takes two numbers measured
+on the production campaign itself, cut short (bench/RESULTS.md, session 23): its whole phase A's
+wall time, and phase B's particle-steps per second over its first minutes, with every member
+running. Phase A is then that time, and the phase B model's rates are scaled so that its first
+stretch runs at B_RATE: only the tail, as the batch shrinks, is still modelled.
 Before 2026-12-22 every member was costed at its whole batch's rate, which leaves out the slower
 tail of a shrinking batch (1.34 h instead of 1.46 h for the layout of --split-dt).
 """
@@ -200,7 +206,7 @@ def key_rate(lid, dt, phase):
     return RATES[key][phase]
 
 
-def main(prod_path, bench_path, split, lids_together=False):
+def main(prod_path, bench_path, split, lids_together=False, anchor=None):
     big = [b for b in parse(bench_path) if b['slowest_lid'] == b['lid'] == 1.5]
     if len(big) != 1 or len(big[0]['members']) != 148:
         sys.exit(f"{bench_path}: no single 148-member batch at lid 1.5 m/s: make it with --batch-speed-ratio 1.5")
@@ -213,6 +219,8 @@ def main(prod_path, bench_path, split, lids_together=False):
             b['lid'] = b['slowest_lid']
     if split:
         batches = split_dt(batches)
+    if anchor and len(batches) != 1:
+        sys.exit(f"--anchor: {prod_path} plans {len(batches)} batches; it needs one (the lids together)")
     total_ps = total_h = 0.0
     for b in batches:
         ps_a = h_a = 0.0
@@ -225,6 +233,10 @@ def main(prod_path, bench_path, split, lids_together=False):
         # a fast lid's batch: the curve scaled by its key's rate over the curve's at that size
         n0 = dens_b * sum(m['area'] for m in b['members'])
         scale = key_rate(b['lid'], b['dt'], 1) / rate_at(n0) if b['lid'] > 1.5 * 1.01 else 1.0
+        if anchor:  # measured: phase A's time; phase B's first stretch at the rate measured
+            h_a = anchor[0] / 3600
+            mixed = len({m['dt'] for m in b['members']}) > 1
+            scale = anchor[1] / (rate_at(n0) * (MIXED if mixed else 1.0))
         h_b = tail_seconds(b['members'], dens_b, scale) / 3600
         total_ps += ps_a + ps_b
         total_h += h_a + h_b
@@ -237,11 +249,20 @@ def main(prod_path, bench_path, split, lids_together=False):
 if __name__ == '__main__':
     flags = [a for a in sys.argv[1:] if a.startswith('--')]
     args = [a for a in sys.argv[1:] if not a.startswith('--')]
+    anchor = None
+    for f in flags:
+        if f.startswith('--anchor='):
+            try:
+                anchor = tuple(float(x) for x in f[len('--anchor='):].split(','))
+            except ValueError:
+                anchor = ()
+            if len(anchor) != 2 or min(anchor) <= 0:
+                sys.exit(f"{f}: expected --anchor=A_SECONDS,B_RATE, two positive numbers, e.g. --anchor=213.5,1.44e9")
     if len(args) not in (2, 3) or (len(args) == 3 and args[2] not in RATE_SETS) or \
-            any(f not in ('--split-dt', '--lids-together') for f in flags):
+            any(f not in ('--split-dt', '--lids-together') and not f.startswith('--anchor=') for f in flags):
         sys.exit(__doc__ + '\nrate sets: ' + ', '.join(RATE_SETS))
     if len(args) == 3:
         RATES = RATE_SETS[args[2]]
         RATE_CURVE = RATE_CURVES[args[2]]
         MIXED = MIXED_DT_FACTOR[args[2]]
-    main(args[0], args[1], '--split-dt' in flags, '--lids-together' in flags)
+    main(args[0], args[1], '--split-dt' in flags, '--lids-together' in flags, anchor)

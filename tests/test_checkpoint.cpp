@@ -12,6 +12,7 @@
 // R = 1.5 in 5 x 5 x 8 d over 0.35 s, about the same).
 #include "host/case/reader.hpp"
 #include "host/io/checkpoint.hpp"
+#include "host/io/h5_read.hpp"
 #include "host/io/series.hpp"
 #include "host/io/summary.hpp"
 #include "host/run/intruder.hpp"
@@ -291,6 +292,45 @@ TEST(CheckpointRestart, SettlingRunContinuedIsBitwiseTheUninterruptedRun) {
   c.files.stop_at = -1;
   run_settle(c, text, &reader);
   EXPECT_TRUE(test::same_results(whole, pieces, {"/timeseries", "/particles"}, {"/results", "/case"}));
+}
+
+// A shear checkpoint written before /timeseries/max_overlap_ratio and the overlap warnings'
+// record existed (made here by erasing both from a new one's driver state): the run goes on, and
+// its file has the series at full length, NaN before the checkpoint and measured after it.
+TEST(CheckpointRestart, AShearCheckpointOfBeforeTheOverlapSeriesGoesOn) {
+  const std::string out = temp_path("segforce_ckpt_old_overlap.h5");
+  remove_run(out);
+  CaseReader reader = CaseReader::from_string(kShearCase, "ckpt_shear.toml");
+  ShearCase c = shear_case(reader, out);
+  c.files.snapshot_interval = 0;
+  c.files.contacts = false;
+  c.files.stop_at = 0.08;  // into the shear (settle_time 0.05 s)
+  EXPECT_THROW(run_shear(c, reader), RunInterrupted);
+  const std::string ckpt = default_checkpoint_path(out);
+  Checkpoint old = read_checkpoint(ckpt);
+  ASSERT_EQ(old.driver.reals.count("series/timeseries/max_overlap_ratio"), 1u);
+  ASSERT_EQ(old.driver.reals.count("warned_overlap"), 1u);
+  const std::size_t before = old.driver.reals.at("series/timeseries/time").size();
+  ASSERT_GT(before, 0u);
+  old.driver.reals.erase("series/timeseries/max_overlap_ratio");
+  old.driver.reals.erase("warned_overlap");
+  write_checkpoint(ckpt, old);
+  c.files.restart = ckpt;
+  c.files.stop_at = -1;
+  run_shear(c, reader);
+  {
+    H5TableReader f(out);
+    const std::vector<double> t = f.numbers("/timeseries/time"), ov = f.numbers("/timeseries/max_overlap_ratio");
+    ASSERT_EQ(ov.size(), t.size());
+    ASSERT_GT(t.size(), before);
+    for (std::size_t k = 0; k < ov.size(); ++k) {
+      if (k < before)
+        EXPECT_TRUE(std::isnan(ov[k])) << "sample " << k;
+      else
+        EXPECT_GT(ov[k], 0) << "sample " << k << ": a loaded bed's contacts overlap";
+    }
+  }
+  remove_run(out);
 }
 
 TEST(CheckpointRestart, RefusesTheCheckpointOfAnotherCase) {

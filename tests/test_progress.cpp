@@ -261,29 +261,29 @@ TEST(Progress, ALogGetsNothingWhenQuietOrWithoutAnInterval) {
   }
 }
 
-// Reference: warn()'s documented behaviour: on a terminal it ends a line being rewritten in place
-// (a newline after it) before its own line; in a log it is one line, with no blank line before.
-TEST(Progress, AWarningEndsTheLineOnATerminalAndIsOneLineInALog) {
-  {
-    TerminalStderr term;
-    if (term.ok()) {
-      double now = 0.0;
-      Progress p(1.0, 1000, true, [&] { return now; });
-      now = 1.0;
-      p.update(0.5, 100);
-      p.warn("something");
-      p.finish();  // nothing left to end
-      const std::string out = term.text();
-      EXPECT_NE(out.find("ETA      1 s   \r\nwarning: something\r\n"), std::string::npos) << out;
-      EXPECT_EQ(count(out, "\n"), 2u) << out;
-    }
-  }
+// Reference: warn()'s documented behaviour: in a log it is one line, with no blank line before;
+// on a terminal it ends a line being rewritten in place (a newline after it) before its own line.
+TEST(Progress, AWarningIsOneLineInALog) {
   FileStderr log;
   ASSERT_TRUE(log.ok());
   Progress p(1.0, 1000, false);
   p.warn("something");
   p.finish();
   EXPECT_EQ(log.text(), "warning: something\n");
+}
+
+TEST(Progress, AWarningEndsTheLineOnATerminal) {
+  TerminalStderr term;
+  if (!term.ok()) GTEST_SKIP() << "no pseudo-terminal on this machine";
+  double now = 0.0;
+  Progress p(1.0, 1000, true, [&] { return now; });
+  now = 1.0;
+  p.update(0.5, 100);
+  p.warn("something");
+  p.finish();  // nothing left to end
+  const std::string out = term.text();
+  EXPECT_NE(out.find("ETA      1 s   \r\nwarning: something\r\n"), std::string::npos) << out;
+  EXPECT_EQ(count(out, "\n"), 2u) << out;
 }
 
 // Reference: overlap_warning's rule (host/run/progress.hpp): warn above warn_above, then only

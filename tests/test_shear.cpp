@@ -109,14 +109,32 @@ ShearRun shear_run(double p0, double gammadot, bool stabilise, double tau_s = 0.
     const auto t = read_dataset(f, "/timeseries/time");
     const auto y = read_dataset(f, "/timeseries/wall_force_ratio");
     const auto sh = read_dataset(f, "/timeseries/shearing");
-    // The largest overlap at each sample (over the smaller radius): a loaded bed's contacts
-    // overlap, and a run that finished stayed below its stop limit (numerics.overlap_stop).
+    // The largest overlap at each sample, over the smaller radius of its pair. Reference (Hertz,
+    // a lower bound): the lid carries P0 L W; the bed spheres touching it are at least 2 r_min
+    // apart across it (each covers pi r_min^2), and on its rough surface each may touch up to 3
+    // lid spheres, so some contact carries F >= P0 pi r_min^2 / 3, taken at half that for the
+    // servo's fluctuation at one sample. Two spheres of at most r_max (R* <= r_max / 2) overlap
+    // under F by delta >= (3 F / (4 Y* sqrt(r_max / 2)))^(2/3), and delta / r_max or more of
+    // the smaller radius.
     const auto ov = read_dataset(f, "/timeseries/max_overlap_ratio");
     EXPECT_EQ(ov.size(), t.size());
-    for (std::size_t k = 0; k < ov.size() && k < sh.size(); ++k) {
-      EXPECT_LT(ov[k], run.c.overlap_stop) << "sample " << k;
-      if (sh[k] > 0.5) EXPECT_GT(ov[k], 0) << "sample " << k;
-    }
+    const double r_min = 0.5 * run.c.bed.d * (1 - run.c.bed.polydispersity);
+    const double r_max = 0.5 * run.c.bed.d * (1 + run.c.bed.polydispersity);
+    const double nu = run.c.material.poisson_ratio;
+    const double y_star = run.c.material.youngs_modulus / (2 * (1 - nu * nu));
+    const double force = 0.5 * p0 * M_PI * r_min * r_min / 3;
+    const double bound = std::pow(3 * force / (4 * y_star * std::sqrt(r_max / 2)), 2.0 / 3.0) / r_max;
+    double sum = 0;
+    int n = 0;
+    for (std::size_t k = 0; k < ov.size() && k < sh.size(); ++k)
+      if (sh[k] > 0.5 && t[k] >= run.c.settle_time + 0.5 * run.c.shear_time) {
+        EXPECT_GT(ov[k], bound) << "sample " << k << " of the sheared bed at P0 = " << p0;
+        sum += ov[k];
+        ++n;
+      }
+    EXPECT_GT(n, 10);
+    std::printf("[shear] max overlap, mean over the second half of the shear: %.2f %% (Hertz bound %.3f %%)\n",
+                n ? 100 * sum / n : 0.0, 100 * bound);
     const double t_avg = run.c.settle_time + 0.5 * run.c.shear_time;  // as in run_shear
     for (std::size_t k = 0; k < t.size() && k < y.size() && k < sh.size(); ++k)
       if (sh[k] > 0.5 && t[k] >= t_avg) run.ratio.push_back(y[k]);

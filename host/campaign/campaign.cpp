@@ -158,7 +158,7 @@ std::string member_name(std::size_t index, const std::map<std::string, double>& 
 }
 
 // Hash of what makes a run: the resolved case without its run settings (is_run_setting: the output
-// name, the progress switch, numerics.skin_follows_dt and skin_speed_exponent).
+// name, the progress switch, numerics.skin_follows_dt, skin_speed_exponent and overlap_stop).
 std::string resolved_key(const CaseReader& r) {
   std::string s;
   for (const auto& [k, v] : r.resolved())

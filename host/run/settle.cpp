@@ -18,9 +18,10 @@ double rayleigh_time(double radius, double density, const Material& m) {
 
 double read_wall_hole(CaseReader& r, double polydispersity) {
   // Below 0.9 of the smallest bed radius, a bed sphere must overlap a wall sphere by at least
-  // 10 % of its radius, twice the engine's stop limit, to pass through the wall. The default
-  // 0.35 d (at 10 % polydispersity: 0.78 of the smallest radius, 22 % overlap to pass) leaves
-  // few holes to plug (about 1 % of a wall's spheres are small plugs).
+  // 10 % of its radius to pass through the wall (twice the engine's old 5 % stop limit; below
+  // numerics.overlap_stop's default 15 %). The default 0.35 d (at 10 % polydispersity: 0.78 of
+  // the smallest radius, 22 % overlap to pass, above the 15 %) leaves few holes to plug (about
+  // 1 % of a wall's spheres are small plugs).
   const double hi = 0.9 * 0.5 * (1 - polydispersity);
   return r.number("bed", "wall_hole", std::min(0.35, hi), "d", Range::closed(0.1, hi));
 }
