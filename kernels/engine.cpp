@@ -363,9 +363,9 @@ std::vector<Diagnostics> Engine::diagnostics() const {
   auto hist = list_.xi;
   auto geom = geom_;
   const MaterialTable mats = force_params_.materials;
-  constexpr int NV = 10;
-  std::array<Op, NV> ops = {Op::Sum, Op::Sum, Op::Sum, Op::Sum, Op::Max,
-                            Op::Sum, Op::Sum, Op::Sum, Op::Max, Op::Max};
+  constexpr int NV = 11;
+  std::array<Op, NV> ops = {Op::Sum, Op::Sum, Op::Sum, Op::Sum, Op::Max, Op::Sum,
+                            Op::Sum, Op::Sum, Op::Max, Op::Max, Op::Max};
   auto r = reduce_systems<NV>(all_plan_, index_of_gid_, ops, KOKKOS_LAMBDA(index_t i, double(&acc)[NV]) {
     const Vec3 xi_ = load(x, i);
     const Vec3 vi = load(v, i);
@@ -377,6 +377,7 @@ std::vector<Diagnostics> Engine::diagnostics() const {
       acc[6] += mass(i) * vi.y;
       acc[7] += mass(i) * vi.z;
       if (-xi_.z > acc[9]) acc[9] = -xi_.z;
+      if (xi_.z > acc[10]) acc[10] = xi_.z;
     }
     const double sum = xi_.x + xi_.y + xi_.z + vi.x + vi.y + vi.z + wi.x + wi.y + wi.z;
     const bool finite = (sum - sum) == 0.0;  // false for inf and NaN
@@ -406,6 +407,7 @@ std::vector<Diagnostics> Engine::diagnostics() const {
     for (int a = 0; a < 3; ++a) out[s].momentum[a] = r[s][5 + a];
     out[s].nonfinite_gid = r[s][8] < 0 ? -1 : r[s][8];
     out[s].z_min_mobile = -r[s][9];
+    out[s].z_max_mobile = r[s][10];
   }
   return out;
 }

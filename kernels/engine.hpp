@@ -119,6 +119,7 @@ struct Diagnostics {
   double momentum[3] = {0, 0, 0};    // kg m/s, mobile particles
   double nonfinite_gid = -1;         // highest gid with a non-finite position/velocity, or -1
   double z_min_mobile = 0;           // m, lowest mobile centre (lost-particle check)
+  double z_max_mobile = 0;           // m, highest mobile centre (the drivers' lid check, lid_crossing)
 };
 
 class Engine {

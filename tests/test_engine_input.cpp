@@ -111,6 +111,27 @@ TEST(EngineInput, OverlapStopIsTheConfiguredLimit) {
   EXPECT_NE(m.find("exceeds the stop limit of 5 % (numerics.overlap_stop)"), std::string::npos) << m;
 }
 
+// The highest mobile centre (Diagnostics::z_max_mobile, the drivers' lid check): two mobile
+// spheres at z = 0.01 and 0.03 m and a rigid one at 0.06 m give 0.03 m; a system without mobile
+// spheres has none above any lid.
+TEST(EngineInput, HighestMobileCentreIsReported) {
+  SystemSpec s = open_box(0.05, 0.0, 0.1);
+  s.particles.push_back(sphere(Vec3(0, 0, 0.01), Vec3(), 0.001, 2500));
+  s.particles.push_back(sphere(Vec3(0.01, 0, 0.03), Vec3(), 0.001, 2500));
+  ParticleSpec wall = sphere(Vec3(0.02, 0, 0.06), Vec3(), 0.001, 2500);
+  wall.mobility = RIGID;
+  s.particles.push_back(wall);
+  SystemSpec rigid_only = open_box(0.05, 0.0, 0.1);
+  rigid_only.particles.push_back(wall);
+  EngineConfig cfg;
+  cfg.dt = 1e-7;
+  Engine e(cfg, MaterialTable({Material{}}), {s, rigid_only});
+  const auto d = e.diagnostics();
+  EXPECT_DOUBLE_EQ(d[0].z_max_mobile, 0.03);
+  EXPECT_DOUBLE_EQ(d[0].z_min_mobile, 0.01);
+  EXPECT_LT(d[1].z_max_mobile, -1e299);
+}
+
 TEST(EngineInput, LostParticleIsReported) {
   SystemSpec s = open_box(0.05, 0.0, 0.05);  // the domain starts at z = 0; nothing holds the sphere
   s.control.gravity[2] = -9.81;

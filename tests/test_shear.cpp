@@ -519,6 +519,21 @@ TEST(ShearCase, ForceSchemeIsOneOfTheEngineSchemes) {
   EXPECT_THROW(segforce::force_scheme_of("pair"), std::invalid_argument);
 }
 
+// The lid check (lid_crossing): a mobile centre above the centre plane of the lid's first layer
+// is a lost particle, with the step, the system, both heights and the fields that let it through;
+// at or below the plane, nothing (a sphere touching the lid from below has its centre at least a
+// radius under it).
+TEST(ShearCase, ASphereAboveTheLidIsALostParticle) {
+  EXPECT_EQ(segforce::lid_crossing(0.149, 0.15, 10, 0), "");
+  EXPECT_EQ(segforce::lid_crossing(0.15, 0.15, 10, 0), "");
+  EXPECT_EQ(segforce::lid_crossing(-1e300, 0.15, 10, 0), "");  // a system without mobile spheres
+  const std::string m = segforce::lid_crossing(0.1512, 0.15, 4000, 3);
+  EXPECT_NE(m.find("lost particle at step 4000 in system 3"), std::string::npos) << m;
+  EXPECT_NE(m.find("z = 0.1512 m, above the centre plane of the lid's first layer (0.15 m)"), std::string::npos) << m;
+  EXPECT_NE(m.find("bed.wall_hole"), std::string::npos) << m;
+  EXPECT_NE(m.find("numerics.overlap_stop"), std::string::npos) << m;
+}
+
 // numerics.overlap_stop reaches the engine (engine_config), whose check stops above it
 // (EngineInput.OverlapStopIsTheConfiguredLimit); out of (0, 0.5] names the field and range.
 TEST(ShearCase, OverlapStopReachesTheEngine) {

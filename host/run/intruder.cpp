@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <limits>
 #include <map>
 #include <memory>
 #include <optional>
@@ -79,9 +80,10 @@ double bulk_phi(const ProfileHostView& h, index_t s, double dz, double area, dou
   return n ? sum / n : 0;
 }
 
-// Engine checks (overlap, finiteness, lost particles) of system s alone: the message of its
-// failure, or empty. The other systems' diagnostics are replaced by harmless ones.
-std::string check_system(const Engine& e, const std::vector<Diagnostics>& d, index_t s) {
+// Engine checks (overlap, finiteness, lost particles) of system s alone, then the lid check
+// (lid_crossing, z_lid the lid's height): the message of its failure, or empty. The other
+// systems' diagnostics are replaced by harmless ones.
+std::string check_system(const Engine& e, const std::vector<Diagnostics>& d, index_t s, double z_lid) {
   std::vector<Diagnostics> one(d.size());
   one[s] = d[s];
   try {
@@ -89,7 +91,7 @@ std::string check_system(const Engine& e, const std::vector<Diagnostics>& d, ind
   } catch (const std::exception& ex) {
     return ex.what();
   }
-  return {};
+  return lid_crossing(d[s].z_max_mobile, z_lid, e.step_count(), static_cast<long>(s));
 }
 
 // Phases without checkpoint hooks (a campaign's batches): a stop request (SIGINT, SIGTERM) ends
@@ -446,7 +448,7 @@ std::vector<ShearedBed> shear_beds(const std::vector<ShearCase>& beds, Progress&
     if ((step + 1) % 1000 == 0) {
       const auto diag = a.diagnostics();
       for (index_t s = 0; s < S; ++s)
-        if (p.errors[s].empty()) p.errors[s] = check_system(a, diag, s);
+        if (p.errors[s].empty()) p.errors[s] = check_system(a, diag, s, servo[s]->height());
       progress.update(a.time(), a.step_count());
       if (!hooks.after_step) stop_if_requested(a.time());
     }
@@ -759,7 +761,8 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       const auto diag = b->diagnostics();
       for (std::size_t k = 0; k < S; ++k) {
         if (!m[k].active) continue;
-        const std::string err = check_system(*b, diag, static_cast<index_t>(system_of[k]));
+        const std::string err = check_system(*b, diag, static_cast<index_t>(system_of[k]),
+                                             m[k].servo ? m[k].servo->height() : std::numeric_limits<double>::infinity());
         if (err.empty()) continue;
         m[k].res.error = err;
         end_member(k);

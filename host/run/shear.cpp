@@ -36,6 +36,17 @@ EngineConfig engine_config(const ShearCase& c) {
   return cfg;
 }
 
+std::string lid_crossing(double z_max_mobile, double z_lid, long step, long system) {
+  if (!(z_max_mobile > z_lid)) return {};
+  char buf[512];
+  std::snprintf(buf, sizeof buf,
+                "lost particle at step %ld in system %ld: a mobile sphere's centre reached z = %.6g m, above the centre "
+                "plane of the lid's first layer (%.6g m); it passed through the lid (a wall too coarse for the bed, "
+                "bed.wall_hole, or too high a numerics.overlap_stop)",
+                step, system, z_max_mobile, z_lid);
+  return buf;
+}
+
 ShearCase read_shear_case(CaseReader& r) {
   ShearCase c;
   c.name = r.string("run", "name", "shear");
@@ -379,6 +390,8 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
     if ((step + 1) % ts_every == 0) {
       const auto diag = engine.diagnostics();
       engine.check(diag);  // throws on a failed check; its warnings are overlap_warning's
+      const std::string lost = lid_crossing(diag[0].z_max_mobile, servo->height(), engine.step_count(), 0);
+      if (!lost.empty()) throw std::runtime_error(lost);
       warn_overlap(progress, diag[0].max_overlap_ratio, engine.config().overlap_warn, engine.config().overlap_stop,
                    p.warned_overlap, p.last_warning);
       const double ratio = servo->last_force() / (c.pressure * area);

@@ -109,6 +109,11 @@ void add_cell_terms(Controller& ctl, index_t s, const ShearCase& c, bool shearin
 Controller shear_controller(const ShearCase& c, double wall_mass, bool shearing, double z_wall, double vz,
                             ServoWallTerm*& servo);
 
+// The lid check, beside the engine's floor check: a mobile sphere whose centre is above the
+// centre plane of the lid's first layer (z_lid, ServoWallTerm::height) has passed through the
+// lid. Its message (a lost particle, naming the fields that let it through), or empty.
+std::string lid_crossing(double z_max_mobile, double z_lid, long step, long system);
+
 struct ShearProfiles {
   std::vector<double> z, phi, ux, sigma_xx, sigma_yy, sigma_zz, sigma_xz, inertial_number, mu, count;
 };
