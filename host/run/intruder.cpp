@@ -11,7 +11,6 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
-#include <limits>
 #include <map>
 #include <memory>
 #include <optional>
@@ -761,8 +760,8 @@ std::vector<IntruderResult> measure_intruders(const std::vector<const IntruderCa
       const auto diag = b->diagnostics();
       for (std::size_t k = 0; k < S; ++k) {
         if (!m[k].active) continue;
-        const std::string err = check_system(*b, diag, static_cast<index_t>(system_of[k]),
-                                             m[k].servo ? m[k].servo->height() : std::numeric_limits<double>::infinity());
+        // an active member's system and lid are still in the engine (repack drops only ended ones)
+        const std::string err = check_system(*b, diag, static_cast<index_t>(system_of[k]), m[k].servo->height());
         if (err.empty()) continue;
         m[k].res.error = err;
         end_member(k);

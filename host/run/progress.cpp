@@ -72,12 +72,9 @@ std::string overlap_warning(double overlap, double warn_above, double stop, doub
   return buf;
 }
 
-void warn_overlap(Progress& progress, double overlap, double warn_above, double stop, double& warned,
-                  std::string& last) {
+void warn_overlap(Progress& progress, double overlap, double warn_above, double stop, double& warned) {
   const std::string text = overlap_warning(overlap, warn_above, stop, warned);
-  if (text.empty()) return;
-  progress.warn(text);
-  last = text;
+  if (!text.empty()) progress.warn(text);
 }
 
 void Progress::finish() {

@@ -56,8 +56,7 @@ class Progress {
 // (`warned`, then set to it), else empty; so a loaded bed whose overlaps hover above warn_above
 // warns a few times, not at every sample. stop: the limit at which the run stops.
 std::string overlap_warning(double overlap, double warn_above, double stop, double& warned);
-// overlap_warning's message, if any, printed through progress.warn and kept in `last`.
-void warn_overlap(Progress& progress, double overlap, double warn_above, double stop, double& warned,
-                  std::string& last);
+// overlap_warning's message, if any, printed through progress.warn.
+void warn_overlap(Progress& progress, double overlap, double warn_above, double stop, double& warned);
 
 }  // namespace segforce

@@ -73,8 +73,8 @@ struct SettleProgress {
   long step = 0;
   bool settled = false;
   double kinetic_per_particle_mgd = 0, contacts_per_particle = 0;  // at the last sample
-  std::string rng, last_warning;  // last_warning: the last warning printed
-  double warned_overlap = 0;      // the largest overlap warned of (overlap_warning)
+  std::string rng;  // (checkpoints before 2026-12-25 also hold last_warning, no longer read)
+  double warned_overlap = 0;  // the largest overlap warned of (overlap_warning)
   SeriesSet series{{{"/timeseries/time", "s"},
                     {"/timeseries/kinetic_energy", "J"},
                     {"/timeseries/elastic_energy", "J"},
@@ -89,7 +89,6 @@ struct SettleProgress {
     a("kinetic_per_particle_mgd", kinetic_per_particle_mgd);
     a("contacts_per_particle", contacts_per_particle);
     a("rng", rng);
-    a("last_warning", last_warning);
     if (a.has("warned_overlap")) a("warned_overlap", warned_overlap);  // not in checkpoints before 2026-12-25
     series.fields(a);
   }
@@ -159,7 +158,7 @@ SettleResult run_settle(const SettleCase& c, const std::string& case_text, const
       const auto diag = engine.diagnostics();
       engine.check(diag);  // throws on a failed check; its warnings are overlap_warning's
       warn_overlap(progress, diag[0].max_overlap_ratio, engine.config().overlap_warn, engine.config().overlap_stop,
-                   p.warned_overlap, p.last_warning);
+                   p.warned_overlap);
       const Diagnostics& g = diag[0];
       p.kinetic_per_particle_mgd = (g.kinetic_translational + g.kinetic_rotational) / c.particles / ke_scale;
       p.contacts_per_particle = 2 * g.contacts / static_cast<double>(engine.state().size());

@@ -259,8 +259,8 @@ struct ShearProgress {
         sum_mass(nslab), sum_count(nslab) {}
   long step = 0;
   std::vector<double> controller;  // Controller::state
-  std::string rng, last_warning;  // last_warning: the last warning printed
-  double warned_overlap = 0;      // the largest overlap warned of (overlap_warning)
+  std::string rng;  // (checkpoints before 2026-12-25 also hold last_warning, no longer read)
+  double warned_overlap = 0;  // the largest overlap warned of (overlap_warning)
   // Accumulated (over profile samples) stresses, velocities and volumes per slab.
   std::vector<double> sum_sxx, sum_syy, sum_szz, sum_sxz, sum_phi, sum_mom, sum_mass, sum_count;
   long prof_samples = 0, force_steps = 0, stab_samples = 0;
@@ -281,7 +281,6 @@ struct ShearProgress {
     a("step", step);
     a("controller", controller);
     a("rng", rng);
-    a("last_warning", last_warning);
     if (a.has("warned_overlap")) a("warned_overlap", warned_overlap);  // not in checkpoints before 2026-12-25
     a("sum_sxx", sum_sxx);
     a("sum_syy", sum_syy);
@@ -393,7 +392,7 @@ ShearResult run_shear(const ShearCase& c, const CaseReader& resolved) {
       const std::string lost = lid_crossing(diag[0].z_max_mobile, servo->height(), engine.step_count(), 0);
       if (!lost.empty()) throw std::runtime_error(lost);
       warn_overlap(progress, diag[0].max_overlap_ratio, engine.config().overlap_warn, engine.config().overlap_stop,
-                   p.warned_overlap, p.last_warning);
+                   p.warned_overlap);
       const double ratio = servo->last_force() / (c.pressure * area);
       p.series.append("/timeseries/time", engine.time());
       p.series.append("/timeseries/wall_height", servo->height());
